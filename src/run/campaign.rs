@@ -3,16 +3,16 @@
 //! analysis feeding the next (screen → significant factors → climb → best step →
 //! surface around it → optimisation → verification).
 
-use super::builtin::{self, Meshes};
-use super::store::{run_hash, Outcome, RunRecord, Store, ENGINE_VERSION};
-use super::{external, recorded, RunRequest};
+use super::builtin::Meshes;
+pub use super::execute::Event;
+use super::execute::{self, Job};
+use super::store::{run_hash, Outcome, Store, ENGINE_VERSION};
 use crate::check::{Backend, GoalKind, Spec, Stage};
 use crate::doe::Range;
 use crate::plan::{self, Objective, Point};
 use crate::stats::{self, Fit, FitOptions, Model, Order};
 use indexmap::IndexMap;
 use serde::Serialize;
-use std::time::Instant;
 
 /// How to run.
 #[derive(Clone, Debug)]
@@ -20,26 +20,6 @@ pub struct Options {
     pub fidelity: String,
     /// Simulations run at once (each on one thread).
     pub jobs: usize,
-}
-
-/// Progress events, for the CLI to show.
-#[derive(Clone, Debug)]
-pub enum Event {
-    StageStarted {
-        stage: String,
-        runs: usize,
-        cached: usize,
-    },
-    RunFinished {
-        stage: String,
-        done: usize,
-        total: usize,
-        wall_s: f64,
-        failed: bool,
-    },
-    StageFinished {
-        stage: String,
-    },
 }
 
 /// One run of a stage, as the report shows it.
@@ -169,15 +149,6 @@ struct Ctx<'a> {
     /// Replicates seen per design point, for seeds.
     seen: IndexMap<String, usize>,
     rows: Vec<RunRow>,
-}
-
-/// One simulation the stage needs.
-struct Job {
-    req: RunRequest,
-    hash: String,
-    /// Recorded backends: the stage's table and the replicate index at this point.
-    stage: String,
-    occurrence: usize,
 }
 
 /// Run the spec's design sequence.
@@ -614,84 +585,23 @@ impl Ctx<'_> {
             }
             index.push(idx);
         }
-        // A failed run is recorded with its reason but computed again on the next attempt:
-        // the failure may have been the environment's (an external command, a full disk).
-        let cached: Vec<Option<RunRecord>> = jobs
-            .iter()
-            .map(|j| {
-                self.store
-                    .get(&j.hash)
-                    .filter(|r| matches!(r.outcome, Outcome::Ok { .. }))
-            })
-            .collect();
-        let n_cached = cached.iter().filter(|c| c.is_some()).count();
-        (self.progress)(Event::StageStarted {
-            stage: stage.into(),
-            runs: jobs.len(),
-            cached: n_cached,
-        });
-        let todo: Vec<usize> = (0..jobs.len()).filter(|i| cached[*i].is_none()).collect();
-        let done = std::sync::atomic::AtomicUsize::new(n_cached);
-        let total = jobs.len();
-        let (spec, store, meshes, progress) = (self.spec, self.store, self.meshes, self.progress);
-        // `jobs` plain worker threads pull runs from a shared counter. (Not a rayon pool:
-        // a rayon worker waiting on the engine's own pool would start further runs on
-        // its stack, running far more simulations at once than `--jobs` allows.)
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        let workers = self.opts.jobs.max(1).min(todo.len().max(1));
-        let mut computed: Vec<(usize, Result<RunRecord, String>)> = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..workers)
-                .map(|_| {
-                    scope.spawn(|| {
-                        let mut out = Vec::new();
-                        loop {
-                            let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                            let Some(&i) = todo.get(k) else { break };
-                            let rec = execute(spec, &jobs[i], meshes);
-                            let stored = store.put(&rec).map(|_| rec);
-                            let d = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-                            if let Ok(r) = &stored {
-                                progress(Event::RunFinished {
-                                    stage: jobs[i].stage.clone(),
-                                    done: d,
-                                    total,
-                                    wall_s: r.wall_s,
-                                    failed: matches!(r.outcome, Outcome::Failed { .. }),
-                                });
-                            }
-                            out.push((i, stored));
-                        }
-                        out
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .flat_map(|h| h.join().unwrap_or_default())
-                .collect()
-        });
-        computed.sort_by_key(|(i, _)| *i);
-        let mut records: Vec<Option<(RunRecord, bool)>> =
-            cached.into_iter().map(|c| c.map(|r| (r, true))).collect();
-        for (i, r) in computed {
-            records[i] = Some((r?, false));
-        }
+        let records = execute::through_store(
+            self.spec,
+            self.store,
+            self.meshes,
+            self.opts.jobs,
+            stage,
+            &jobs,
+            self.progress,
+        )?;
         let mut failures = Vec::new();
         for (pi, idx) in index.iter().enumerate() {
             for (&j, o) in idx.iter().zip(objectives) {
-                let Some((rec, cached)) = &records[j] else {
-                    continue;
-                };
-                let value = match &rec.outcome {
-                    Outcome::Ok { responses, .. } => responses
-                        .iter()
-                        .find(|(n, _)| n == &o.response)
-                        .map(|(_, v)| v / o.si_per_unit),
-                    Outcome::Failed { reason } => {
-                        failures.push(format!("run {} ({}): {reason}", pi + 1, o.label()));
-                        None
-                    }
-                };
+                let (rec, cached) = (&records[j].record, records[j].cached);
+                if let Outcome::Failed { reason } = &rec.outcome {
+                    failures.push(format!("run {} ({}): {reason}", pi + 1, o.label()));
+                }
+                let value = rec.response(&o.response).map(|v| v / o.si_per_unit);
                 if !self
                     .rows
                     .iter()
@@ -710,7 +620,7 @@ impl Ctx<'_> {
                             Outcome::Ok { .. } => "ok".into(),
                             Outcome::Failed { reason } => format!("failed: {reason}"),
                         },
-                        cached: *cached,
+                        cached,
                         wall_s: rec.wall_s,
                     });
                 }
@@ -727,13 +637,10 @@ impl Ctx<'_> {
         for idx in &index {
             let mut row = Vec::new();
             for (&j, o) in idx.iter().zip(objectives) {
-                let v = records[j].as_ref().and_then(|(rec, _)| match &rec.outcome {
-                    Outcome::Ok { responses, .. } => responses
-                        .iter()
-                        .find(|(n, _)| n == &o.response)
-                        .map(|(_, v)| v / o.si_per_unit),
-                    Outcome::Failed { .. } => None,
-                });
+                let v = records[j]
+                    .record
+                    .response(&o.response)
+                    .map(|v| v / o.si_per_unit);
                 match v {
                     Some(v) if v.is_finite() => row.push(v),
                     _ => {
@@ -750,72 +657,5 @@ impl Ctx<'_> {
             stage: format!("{stage} runs"),
         });
         Ok(out)
-    }
-}
-
-/// Compute one run on its test's backend.
-fn execute(spec: &Spec, job: &Job, meshes: &Meshes) -> RunRecord {
-    let start = Instant::now();
-    let test = &spec.tests[&job.req.test];
-    let names: Vec<String> = test.responses.keys().cloned().collect();
-    let outcome = match &test.backend {
-        Backend::Builtin => match builtin::run(spec, &job.req, meshes, 1) {
-            Ok(o) => Outcome::Ok {
-                responses: o.responses.into_iter().collect(),
-                particles: o.particles,
-                steps: o.steps,
-                simulated_s: o.simulated_s,
-            },
-            Err(e) => Outcome::Failed {
-                reason: e.to_string(),
-            },
-        },
-        Backend::Recorded { tables, column } => match tables.get(&job.stage) {
-            None => Outcome::Failed {
-                reason: format!("the recorded backend has no `{}` table", job.stage),
-            },
-            Some(t) => {
-                let mut responses = Vec::new();
-                let mut err = None;
-                for n in &names {
-                    match recorded::lookup(
-                        spec,
-                        t,
-                        column.as_deref().unwrap_or(n),
-                        &job.req,
-                        n,
-                        job.occurrence,
-                    ) {
-                        Ok(v) => responses.push((n.clone(), v)),
-                        Err(e) => err = Some(e),
-                    }
-                }
-                match err {
-                    Some(reason) => Outcome::Failed { reason },
-                    None => Outcome::Ok {
-                        responses,
-                        particles: 0,
-                        steps: 0,
-                        simulated_s: 0.0,
-                    },
-                }
-            }
-        },
-        Backend::External { command } => match external::run(command, &job.req, &names) {
-            Ok(v) => Outcome::Ok {
-                responses: v.into_iter().collect(),
-                particles: 0,
-                steps: 0,
-                simulated_s: 0.0,
-            },
-            Err(reason) => Outcome::Failed { reason },
-        },
-    };
-    RunRecord {
-        hash: job.hash.clone(),
-        request: (&job.req).into(),
-        outcome,
-        wall_s: start.elapsed().as_secs_f64(),
-        engine: ENGINE_VERSION.into(),
     }
 }

@@ -131,6 +131,7 @@ pub fn resolve(v: &Val, req: &RunRequest) -> f64 {
 }
 
 pub mod campaign;
+pub mod execute;
 pub mod external;
 pub mod recorded;
 pub mod store;

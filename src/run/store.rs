@@ -23,6 +23,18 @@ pub struct RunRecord {
     pub engine: String,
 }
 
+impl RunRecord {
+    /// A response of a successful run, SI; `None` when the run failed or lacks it.
+    pub fn response(&self, name: &str) -> Option<f64> {
+        match &self.outcome {
+            Outcome::Ok { responses, .. } => {
+                responses.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+            }
+            Outcome::Failed { .. } => None,
+        }
+    }
+}
+
 /// The request as stored (the parameter point as an ordered list).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunRequestRecord {
