@@ -168,6 +168,10 @@ struct StepParams {
 const INSERT_TICK: f64 = 2e-3;
 /// Re-sort particles spatially every this many neighbour rebuilds.
 const SORT_EVERY: u64 = 16;
+/// A sphere's Verlet skin is what it travels in this many steps at its speed at the rebuild…
+const SKIN_STEPS: f64 = 20.0;
+/// …but at most this many largest radii.
+const SKIN_CAP_RADII: f64 = 2.0;
 
 /// A simulation in progress: build with [`Simulation::new`], advance with
 /// [`Simulation::run_steps`] or [`Simulation::run`].
@@ -198,6 +202,8 @@ pub struct Simulation {
     sbody: Vec<u32>,
     off: Vec<[f64; 3]>,
     x_build: Vec<[f64; 3]>,
+    /// Per sphere: its Verlet skin, set at each rebuild from its speed (see `rebuild`).
+    sskin: Vec<f64>,
     wall_mask: Vec<u64>,
     // Pair arrays (CSR by i).
     pi: Vec<u32>,
@@ -503,6 +509,7 @@ impl Simulation {
             sbody: Vec::new(),
             off: Vec::new(),
             x_build: Vec::new(),
+            sskin: Vec::new(),
             wall_mask: Vec::new(),
             pi: Vec::new(),
             pj: Vec::new(),
@@ -581,6 +588,7 @@ impl Simulation {
             self.sbody.push(self.bodies.len() as u32);
             self.off.push((*o).into());
             self.x_build.push(c.into());
+            self.sskin.push(self.skin);
             self.wall_mask.push(u64::MAX);
         }
         self.bodies.push(Body {
@@ -1108,12 +1116,13 @@ impl Simulation {
             mat: &self.mat,
             off: &self.off,
             x_build: &self.x_build,
+            sskin: &self.sskin,
             wall_mask: &self.wall_mask,
             walls: &self.walls,
             wall_now: &self.wall_now,
         };
         let merge = |a: BodyReport, b: BodyReport| BodyReport {
-            disp2: a.disp2.max(b.disp2),
+            moved: a.moved.max(b.moved),
             bad: match (a.bad, b.bad) {
                 (Some(x), Some(y)) => Some(if y.0 < x.0 { y } else { x }),
                 (x, None) => x,
@@ -1147,7 +1156,7 @@ impl Simulation {
                 ),
             ));
         }
-        if 4.0 * rep.disp2 > self.skin * self.skin {
+        if rep.moved > 1.0 {
             self.need_rebuild = true;
         }
         Ok(())
@@ -1214,13 +1223,31 @@ impl Simulation {
             citems[fill[c] as usize] = s as u32;
             fill[c] += 1;
         }
-        let reach_extra = self.r_max + self.skin + self.p.gap;
-        let cut_extra = self.skin + self.p.gap;
+        // Each sphere's skin covers what it travels in about SKIN_STEPS steps at its
+        // present speed, within [the scene's skin, SKIN_CAP_RADII · r_max]: a pair is a
+        // candidate within r_i + r_j + (s_i + s_j)/2, and the lists are rebuilt when any
+        // sphere has moved half its own skin, so no contact is missed whatever the skins.
+        // Fast spheres (a falling stream) get wide skins and the packed bed narrow ones:
+        // one skin for all rebuilt every few steps while anything fell fast.
+        let (dt, s_lo) = (self.p.dt, self.skin);
+        let s_hi = (SKIN_CAP_RADII * self.r_max).max(s_lo);
+        self.sskin = self
+            .vel
+            .iter()
+            .map(|v| {
+                let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                (2.0 * SKIN_STEPS * speed * dt).clamp(s_lo, s_hi)
+            })
+            .collect();
+        let s_max = self.sskin.iter().copied().fold(s_lo, f64::max);
+        let sskin = &self.sskin;
+        let gap = self.p.gap;
+        let reach_extra = self.r_max + 0.5 * s_max + gap;
         let pr = &self.pr;
         let sbody = &self.sbody;
         let find = |i: usize| -> Vec<u32> {
             let a = pr[i];
-            let reach = a[3] + reach_extra;
+            let reach = a[3] + 0.5 * sskin[i] + reach_extra;
             let mut out = Vec::new();
             let c0 = [0, 1, 2]
                 .map(|d| (((a[d] - reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
@@ -1240,7 +1267,7 @@ impl Simulation {
                         }
                         let b = pr[j];
                         let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-                        let cut = a[3] + b[3] + cut_extra;
+                        let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
                         if dx * dx + dy * dy + dz * dz < cut * cut {
                             out.push(j as u32);
                         }
@@ -1421,7 +1448,7 @@ impl Simulation {
         self.jstart = jstart;
         self.jlist = jlist;
         // Wall candidates and build positions.
-        let reach = self.skin + self.p.gap;
+        let sskin = &self.sskin;
         let walls = &self.walls;
         let now = &self.wall_now;
         let mask = |s: usize| -> u64 {
@@ -1439,7 +1466,7 @@ impl Simulation {
                 }
                 tmp.clear();
                 let local = wn.rot.inverse() * (c - wn.trans);
-                w.surface.contacts(&local, p[3], reach, &mut tmp);
+                w.surface.contacts(&local, p[3], sskin[s] + gap, &mut tmp);
                 if !tmp.is_empty() {
                     m |= 1 << k;
                 }
@@ -1911,6 +1938,7 @@ struct BodyCtx<'a> {
     mat: &'a [u16],
     off: &'a [[f64; 3]],
     x_build: &'a [[f64; 3]],
+    sskin: &'a [f64],
     wall_mask: &'a [u64],
     walls: &'a [WallSpec],
     wall_now: &'a [WallNow],
@@ -1929,7 +1957,8 @@ struct BodyChunk<'a> {
 
 #[derive(Clone, Debug, Default)]
 struct BodyReport {
-    disp2: f64,
+    /// Largest (displacement since the rebuild / half the sphere's skin)²: > 1 → rebuild.
+    moved: f64,
     /// First (lowest index) body with a non-finite state, and what.
     bad: Option<(usize, String)>,
     speed2: f64,
@@ -2059,7 +2088,8 @@ fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
             c.omg[ls] = wp.into();
             let xb = ctx.x_build[s];
             let d2 = (x.x - xb[0]).powi(2) + (x.y - xb[1]).powi(2) + (x.z - xb[2]).powi(2);
-            rep.disp2 = rep.disp2.max(d2);
+            let half = 0.5 * ctx.sskin[s];
+            rep.moved = rep.moved.max(d2 / (half * half));
         }
         if !ok && rep.bad.is_none() {
             rep.bad = Some((
