@@ -3,7 +3,7 @@
 //! Tables 2–6 and equations 12–13 of the study, analysed as Design-Expert 12 does.
 
 mod stats_common;
-use stats_common::{bbd_ranges, names, rows, table};
+use stats_common::{bbd_ranges, names, rows, table, EQ13};
 
 use calib::cli::csv;
 use calib::doe::{self, Range};
@@ -249,26 +249,12 @@ fn reduced_fit() -> (stats::Reduction, Vec<Vec<f64>>, Vec<Range>) {
 
 #[test]
 fn eq13_backward_reduction() {
-    // Reference: eq. 13 of the study (coefficients printed to 2 decimals, so ±0.005;
-    // the study prints 1.1 for x1 and −0.5 for x11², i.e. to 1 decimal: ±0.05).
+    // Reference: eq. 13 of the study (stats_common::EQ13).
     let (red, _, _) = reduced_fit();
     let mut removed: Vec<&str> = red.removed.iter().map(|r| r.term.as_str()).collect();
     removed.sort_unstable();
     assert_eq!(removed, ["x1*x11", "x1*x4", "x1^2"]);
-    let eq13 = [
-        ("Intercept", 40.39, 0.005),
-        ("x1", 1.1, 0.05),
-        ("x4", -1.02, 0.005),
-        ("x8", 0.83, 0.005),
-        ("x11", -0.99, 0.005),
-        ("x1*x8", -1.45, 0.005),
-        ("x4*x8", 0.64, 0.005),
-        ("x4*x11", 1.59, 0.005),
-        ("x8*x11", 0.99, 0.005),
-        ("x4^2", 0.86, 0.005),
-        ("x8^2", 0.55, 0.005),
-        ("x11^2", -0.5, 0.05),
-    ];
+    let eq13 = EQ13;
     let c = &red.fit.coefficients;
     assert_eq!(c.len(), eq13.len());
     for (c, (name, v, tol)) in c.iter().zip(eq13) {

@@ -10,7 +10,7 @@
 //! data instead (the derivation is written next to the assertion).
 
 mod stats_common;
-use stats_common::names;
+use stats_common::{example_11_2, names};
 
 use calib::doe::{self, Range};
 use calib::stats::{
@@ -90,38 +90,6 @@ fn montgomery_11_1_interaction_curvature_and_pure_error() {
     assert_eq!(row(&f, "Pure Error").df, 4);
     assert_eq!(f.residual_df, 4);
     assert!(f.anova.iter().all(|r| r.source != "Lack of Fit"));
-}
-
-/// Example 11.2, Table 11.6: rotatable CCD (α = 1.414), 5 centre points;
-/// time 80–90 min, temperature 170–180 °F; responses yield, viscosity, molecular weight.
-fn example_11_2() -> (Vec<Vec<f64>>, [Vec<f64>; 3]) {
-    let a = 1.414;
-    let x = vec![
-        vec![-1.0, -1.0],
-        vec![-1.0, 1.0],
-        vec![1.0, -1.0],
-        vec![1.0, 1.0],
-        vec![0.0, 0.0],
-        vec![0.0, 0.0],
-        vec![0.0, 0.0],
-        vec![0.0, 0.0],
-        vec![0.0, 0.0],
-        vec![a, 0.0],
-        vec![-a, 0.0],
-        vec![0.0, a],
-        vec![0.0, -a],
-    ];
-    let yield_ = vec![
-        76.5, 77.0, 78.0, 79.5, 79.9, 80.3, 80.0, 79.7, 79.8, 78.4, 75.6, 78.5, 77.0,
-    ];
-    let visc = vec![
-        62.0, 60.0, 66.0, 59.0, 72.0, 69.0, 68.0, 70.0, 71.0, 68.0, 71.0, 58.0, 57.0,
-    ];
-    let mw = vec![
-        2940.0, 3470.0, 3680.0, 3890.0, 3480.0, 3200.0, 3410.0, 3290.0, 3500.0, 3360.0, 3020.0,
-        3630.0, 3150.0,
-    ];
-    (x, [yield_, visc, mw])
 }
 
 /// Normal equations solved by Gauss–Jordan elimination: an independent check of the QR solution.

@@ -170,6 +170,11 @@ pub struct Fit {
     pub curvature: bool,
     /// Why quantities are missing, and other remarks.
     pub notes: Vec<String>,
+    /// (XᵀX)⁻¹ over the fitted columns (intercept, the model's terms, then the curvature
+    /// indicator when separated), for prediction intervals. Not serialised: a fit read
+    /// back from JSON has it empty and gives no interval.
+    #[serde(skip)]
+    pub xtx_inv: Vec<Vec<f64>>,
 }
 
 fn is_center(r: &[f64]) -> bool {
@@ -605,6 +610,7 @@ pub fn fit(x: &[Vec<f64>], y: &[f64], model: &Model, opts: &FitOptions) -> Resul
         mse,
         curvature,
         notes,
+        xtx_inv: ls.cov_unscaled,
     })
 }
 
@@ -628,6 +634,37 @@ pub fn predict(fit: &Fit, coded: &[f64]) -> f64 {
             .zip(&fit.coefficients[1..])
             .map(|(t, c)| c.coded * t.eval(coded))
             .sum::<f64>()
+}
+
+/// The prediction interval, at `level` (0.95 for 95 %), for the mean of `m` new runs at a
+/// coded point: ŷ ± t(α/2, ν) · √(MSE · (1/m + x₀ᵀ(XᵀX)⁻¹x₀)), α = 1 − level, ν the
+/// residual degrees of freedom, x₀ the model's columns at the point (the curvature
+/// indicator, when separated, 0 like [`predict`]). `None` when it is undefined: no
+/// residual degrees of freedom, `m` = 0, a level outside (0, 1), a point of the wrong
+/// length or not finite, or a fit without (XᵀX)⁻¹ (read back from JSON).
+pub fn prediction_interval(fit: &Fit, coded: &[f64], m: usize, level: f64) -> Option<[f64; 2]> {
+    let p = fit.xtx_inv.len();
+    if m == 0
+        || !(level > 0.0 && level < 1.0)
+        || coded.len() != fit.model.factors.len()
+        || coded.iter().any(|v| !v.is_finite())
+        || p != 1 + fit.model.terms.len() + usize::from(fit.curvature)
+        || fit.xtx_inv.iter().any(|r| r.len() != p)
+    {
+        return None;
+    }
+    let mse = fit.mse?;
+    let t = t_quantile_upper((1.0 - level) / 2.0, fit.residual_df as f64)?;
+    let mut x0: Vec<f64> = std::iter::once(1.0)
+        .chain(fit.model.terms.iter().map(|t| t.eval(coded)))
+        .collect();
+    x0.resize(p, 0.0);
+    let quad: f64 = (0..p)
+        .map(|i| x0[i] * (0..p).map(|j| fit.xtx_inv[i][j] * x0[j]).sum::<f64>())
+        .sum();
+    let y = predict(fit, coded);
+    let half = t * (mse * (1.0 / m as f64 + quad.max(0.0))).sqrt();
+    (y.is_finite() && half.is_finite()).then_some([y - half, y + half])
 }
 
 fn binom(n: u32, k: u32) -> f64 {

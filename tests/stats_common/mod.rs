@@ -37,3 +37,53 @@ pub fn bbd_ranges() -> Vec<Range> {
         Range::new(0.26, 0.38),
     ]
 }
+
+/// Example 11.2, Table 11.6: rotatable CCD (α = 1.414), 5 centre points;
+/// time 80–90 min, temperature 170–180 °F; responses yield, viscosity, molecular weight.
+pub fn example_11_2() -> (Vec<Vec<f64>>, [Vec<f64>; 3]) {
+    let a = 1.414;
+    let x = vec![
+        vec![-1.0, -1.0],
+        vec![-1.0, 1.0],
+        vec![1.0, -1.0],
+        vec![1.0, 1.0],
+        vec![0.0, 0.0],
+        vec![0.0, 0.0],
+        vec![0.0, 0.0],
+        vec![0.0, 0.0],
+        vec![0.0, 0.0],
+        vec![a, 0.0],
+        vec![-a, 0.0],
+        vec![0.0, a],
+        vec![0.0, -a],
+    ];
+    let yield_ = vec![
+        76.5, 77.0, 78.0, 79.5, 79.9, 80.3, 80.0, 79.7, 79.8, 78.4, 75.6, 78.5, 77.0,
+    ];
+    let visc = vec![
+        62.0, 60.0, 66.0, 59.0, 72.0, 69.0, 68.0, 70.0, 71.0, 68.0, 71.0, 58.0, 57.0,
+    ];
+    let mw = vec![
+        2940.0, 3470.0, 3680.0, 3890.0, 3480.0, 3200.0, 3410.0, 3290.0, 3500.0, 3360.0, 3020.0,
+        3630.0, 3150.0,
+    ];
+    (x, [yield_, visc, mw])
+}
+
+/// The study's eq. 13 (the reduced Box–Behnken model, coded; ../shared/data/sugarcane
+/// README, "Checked facts"): term, coefficient, tolerance. Printed to 2 decimals, so
+/// ±0.005; the study prints 1.1 for x1 and −0.5 for x11², to 1 decimal: ±0.05.
+pub const EQ13: [(&str, f64, f64); 12] = [
+    ("Intercept", 40.39, 0.005),
+    ("x1", 1.1, 0.05),
+    ("x4", -1.02, 0.005),
+    ("x8", 0.83, 0.005),
+    ("x11", -0.99, 0.005),
+    ("x1*x8", -1.45, 0.005),
+    ("x4*x8", 0.64, 0.005),
+    ("x4*x11", 1.59, 0.005),
+    ("x8*x11", 0.99, 0.005),
+    ("x4^2", 0.86, 0.005),
+    ("x8^2", 0.55, 0.005),
+    ("x11^2", -0.5, 0.05),
+];
