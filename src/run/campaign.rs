@@ -141,6 +141,13 @@ pub enum StageResult {
         relative_error_percent: Option<f64>,
         tolerance_percent: f64,
         passed: Option<bool>,
+        /// Confidence level of `prediction_interval` (1 − the design's alpha).
+        prediction_level: f64,
+        /// The reduced surface fit's prediction interval for the mean of these runs at
+        /// this setting (`None` when the fit has no residual degrees of freedom).
+        prediction_interval: Option<[f64; 2]>,
+        /// Whether `mean` lies inside `prediction_interval`.
+        inside_prediction_interval: Option<bool>,
     },
 }
 
@@ -472,6 +479,12 @@ pub fn run(
                         let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
                         let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
                         let rel = primary.target.map(|t| 100.0 * (mean - t).abs() / t.abs());
+                        // The primary objective's reduced fit, at the verified setting.
+                        let level = 1.0 - alpha_default.unwrap_or(0.05);
+                        let interval = surface.as_ref().and_then(|(_, ranges, _, fits)| {
+                            let coded = crate::doe::to_coded(natural, ranges);
+                            stats::prediction_interval(fits.first()?, &coded, y.len(), level)
+                        });
                         Ok(StageResult::Verify {
                             response: primary.label(),
                             unit: primary.unit.clone(),
@@ -483,6 +496,10 @@ pub fn run(
                             relative_error_percent: rel,
                             tolerance_percent: tolerance * 100.0,
                             passed: rel.map(|r| r <= tolerance * 100.0),
+                            prediction_level: level,
+                            prediction_interval: interval,
+                            inside_prediction_interval: interval
+                                .map(|[lo, hi]| (lo..=hi).contains(&mean)),
                         })
                     }
                 },
