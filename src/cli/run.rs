@@ -189,14 +189,25 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let files = [
-        ("report.json", json),
-        ("report.md", report::markdown(&campaign, &provenance)),
-        ("runs.csv", report::runs_csv(&campaign)),
+    let plots = report::plots(&campaign, &report::factor_info(&spec));
+    let mut files = vec![
+        ("report.json".to_string(), json),
+        (
+            "report.md".to_string(),
+            report::markdown(&campaign, &provenance, &plots),
+        ),
+        (
+            "report.html".to_string(),
+            report::html(&campaign, &provenance, &plots),
+        ),
+        ("runs.csv".to_string(), report::runs_csv(&campaign)),
     ];
-    if let Err(e) = std::fs::create_dir_all(&out) {
-        eprintln!("error: cannot create {}: {e}", out.display());
-        return ExitCode::from(2);
+    files.extend(plots.iter().map(|p| (p.file.clone(), p.svg.clone())));
+    for dir in [out.clone(), out.join("plots")] {
+        if let Err(e) = std::fs::create_dir_all(&dir) {
+            eprintln!("error: cannot create {}: {e}", dir.display());
+            return ExitCode::from(2);
+        }
     }
     for (name, text) in &files {
         if let Err(e) = write_atomic(&out.join(name), text.as_bytes()) {
@@ -204,10 +215,21 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(2);
         }
     }
+    // Plots of an earlier run that this one did not make (another interaction, a stage
+    // that no longer runs) would be mistaken for current ones.
+    if let Ok(entries) = std::fs::read_dir(out.join("plots")) {
+        for e in entries.flatten() {
+            let name = format!("plots/{}", e.file_name().to_string_lossy());
+            if name.ends_with(".svg") && !files.iter().any(|(f, _)| *f == name) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
     if !quiet {
         eprintln!(
-            "reports in {}/ (report.json, report.md, runs.csv)",
-            out.display()
+            "reports in {}/: report.html, report.md, report.json, runs.csv, and {} plot(s) in plots/",
+            out.display(),
+            plots.len()
         );
     }
     match &campaign.stopped {

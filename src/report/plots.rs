@@ -1,0 +1,1013 @@
+//! The campaign's plots as SVG text (plotters, SVG backend only: text is emitted as
+//! `<text>` elements laid out by plotters' built-in size estimate, so no font library
+//! is needed). One plot per figure of the study where its stage ran: the Pareto chart of
+//! the screening effects, the climb path, contours of the surface's significant
+//! two-factor interactions (the study's Fig. 8), predicted vs actual, residuals, and the
+//! verification against the target and the prediction interval.
+//!
+//! Every value is checked before it is drawn: a non-finite number is left out, and a
+//! plot with nothing finite to show is not made. No NaN reaches an SVG.
+
+use super::{f4, short, FactorInfo};
+use crate::run::campaign::{Campaign, StageResult};
+use crate::stats::{self, dist::t_quantile_upper, Fit};
+use indexmap::IndexMap;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// One plot: where it goes under the out dir, a caption, the stage it belongs to, the SVG.
+#[derive(Clone, Debug)]
+pub struct Plot {
+    /// Relative path, e.g. `plots/pareto.svg`.
+    pub file: String,
+    pub title: String,
+    /// `screen`, `climb`, `surface` or `verify`.
+    pub stage: &'static str,
+    pub svg: String,
+}
+
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+const W: u32 = 760;
+const H: u32 = 480;
+const FONT: &str = "sans-serif";
+const BAR: RGBColor = RGBColor(70, 110, 170);
+const SIG: RGBColor = RGBColor(200, 80, 40);
+const GREY: RGBColor = RGBColor(120, 120, 120);
+
+/// The plots of a campaign, in stage order. A plot that cannot be drawn (nothing finite
+/// to show) is left out.
+pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> Vec<Plot> {
+    let mut out = Vec::new();
+    let optimum = c.stages.iter().find_map(|s| match s {
+        StageResult::Optimise {
+            factors, solutions, ..
+        } => solutions
+            .first()
+            .map(|s| (factors.clone(), s.coded.clone())),
+        _ => None,
+    });
+    let mut push = |file: String, title: String, stage: &'static str, svg: Res<String>| {
+        if let Ok(svg) = svg {
+            if !svg.contains("NaN") {
+                out.push(Plot {
+                    file,
+                    title,
+                    stage,
+                    svg,
+                });
+            }
+        }
+    };
+    for st in &c.stages {
+        match st {
+            StageResult::Screen { fit, alpha, .. } => push(
+                "plots/pareto.svg".into(),
+                "Pareto chart of the standardised screening effects".into(),
+                "screen",
+                pareto(fit, *alpha),
+            ),
+            StageResult::Climb {
+                response,
+                unit,
+                steps,
+                best_step,
+                target,
+                ..
+            } => {
+                let y: Vec<f64> = steps.iter().map(|s| s.response).collect();
+                let rel: Vec<Option<f64>> =
+                    steps.iter().map(|s| s.relative_error_percent).collect();
+                push(
+                    "plots/climb.svg".into(),
+                    "Steepest climb: response and relative error per step".into(),
+                    "climb",
+                    climb(response, unit, &y, &rel, *best_step, *target),
+                )
+            }
+            StageResult::Surface {
+                response,
+                unit,
+                factors,
+                ranges,
+                reduced,
+                alpha,
+                ..
+            } => {
+                let at: Vec<f64> = match &optimum {
+                    Some((f, coded)) if f == factors && coded.len() == factors.len() => {
+                        coded.clone()
+                    }
+                    _ => vec![0.0; factors.len()],
+                };
+                let held = if optimum.is_some() {
+                    "the optimum"
+                } else {
+                    "the centre"
+                };
+                for (i, j) in significant_interactions(reduced, *alpha) {
+                    let axes = [axis_label(&factors[i], info), axis_label(&factors[j], info)];
+                    push(
+                        format!("plots/contour_{}_{}.svg", factors[i], factors[j]),
+                        format!(
+                            "Contours of the reduced model over {} and {}, the other factors at {held}",
+                            factors[i], factors[j]
+                        ),
+                        "surface",
+                        contour(
+                            reduced,
+                            &Contour {
+                                response: &format!("{response} ({unit})"),
+                                axes,
+                                ij: (i, j),
+                                ranges: [ranges[i], ranges[j]],
+                                at: &at,
+                                mark_optimum: optimum.is_some(),
+                                caption: &format!(
+                                    "{} × {}, others at {held}",
+                                    factors[i], factors[j]
+                                ),
+                            },
+                        ),
+                    );
+                }
+                let label = format!("{response} ({unit})");
+                push(
+                    "plots/predicted_vs_actual.svg".into(),
+                    "Predicted vs actual (reduced model)".into(),
+                    "surface",
+                    predicted_vs_actual(reduced, &label),
+                );
+                push(
+                    "plots/residuals_vs_predicted.svg".into(),
+                    "Residuals vs predicted (reduced model)".into(),
+                    "surface",
+                    residuals(reduced, &label, unit, false),
+                );
+                push(
+                    "plots/residuals_vs_run.svg".into(),
+                    "Residuals vs run order (reduced model)".into(),
+                    "surface",
+                    residuals(reduced, &label, unit, true),
+                );
+            }
+            StageResult::Verify {
+                response,
+                unit,
+                runs,
+                mean,
+                predicted,
+                target,
+                tolerance_percent,
+                prediction_level,
+                prediction_interval,
+                ..
+            } => push(
+                "plots/verify.svg".into(),
+                "Verification runs against the target and the prediction interval".into(),
+                "verify",
+                verify(&Verify {
+                    label: &format!("{response} ({unit})"),
+                    unit,
+                    runs,
+                    mean: *mean,
+                    predicted: *predicted,
+                    target: *target,
+                    tolerance_percent: *tolerance_percent,
+                    level: *prediction_level,
+                    interval: *prediction_interval,
+                }),
+            ),
+            StageResult::Optimise { .. } => {}
+        }
+    }
+    out
+}
+
+/// "x8 — JKR surface energy (J/m2)".
+fn axis_label(name: &str, info: &IndexMap<String, FactorInfo>) -> String {
+    match info.get(name) {
+        Some(f) => {
+            let mut s = name.to_string();
+            if !f.label.is_empty() {
+                s += &format!(" — {}", f.label);
+            }
+            if !f.unit.is_empty() {
+                s += &format!(" ({})", f.unit);
+            }
+            s
+        }
+        None => name.to_string(),
+    }
+}
+
+/// Two-factor interaction terms (x_i x_j) of the fit with p < alpha.
+fn significant_interactions(fit: &Fit, alpha: f64) -> Vec<(usize, usize)> {
+    fit.model
+        .terms
+        .iter()
+        .zip(&fit.coefficients[1..])
+        .filter(|(_, c)| c.p.is_some_and(|p| p < alpha))
+        .filter_map(|(t, _)| {
+            let ones: Vec<usize> = (0..t.powers.len()).filter(|&k| t.powers[k] == 1).collect();
+            (t.degree() == 2 && ones.len() == 2).then(|| (ones[0], ones[1]))
+        })
+        .collect()
+}
+
+/// A range around finite values with 5 % padding (± 1 when they are all equal);
+/// `None` when none is finite.
+fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
+    let (lo, hi) = values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if lo > hi {
+        return None;
+    }
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        lo.abs().max(1.0) * 0.05
+    };
+    Some((lo - pad, hi + pad))
+}
+
+fn svg_of(draw: impl FnOnce(DrawingArea<SVGBackend, Shift>) -> Res<()>) -> Res<String> {
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (W, H)).into_drawing_area();
+        root.fill(&WHITE)?;
+        draw(root.clone())?;
+        root.present()?;
+    }
+    Ok(s)
+}
+
+/// The mesh as every plot styles it: faint major grid lines, no minor ones.
+fn styled<'m, 'a, 'b, X: Ranged, Y: Ranged>(
+    m: &'m mut plotters::chart::MeshStyle<'a, 'b, X, Y, SVGBackend<'a>>,
+) -> &'m mut plotters::chart::MeshStyle<'a, 'b, X, Y, SVGBackend<'a>> {
+    m.light_line_style(TRANSPARENT)
+        .bold_line_style(BLACK.mix(0.12))
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 15))
+}
+
+/// The legend box at `pos`.
+fn legend<'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, CT>,
+    pos: SeriesLabelPosition,
+) -> Res<()> {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, 13))
+        .draw()?;
+    Ok(())
+}
+
+/// A chart with a caption and room for tick labels and axis titles.
+fn builder<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    caption: &str,
+) -> ChartBuilder<'a, 'b, SVGBackend<'b>> {
+    let mut b = ChartBuilder::on(root);
+    b.caption(caption, (FONT, 20))
+        .margin(12)
+        .x_label_area_size(50)
+        .y_label_area_size(65);
+    b
+}
+
+fn tick(v: &f64) -> String {
+    short(*v)
+}
+
+fn pareto(fit: &Fit, alpha: f64) -> Res<String> {
+    let mut effects: Vec<(String, f64)> = fit.coefficients[1..]
+        .iter()
+        .filter_map(|c| {
+            c.t.filter(|t| t.is_finite())
+                .map(|t| (c.term.clone(), t.abs()))
+        })
+        .collect();
+    if effects.is_empty() {
+        return Err("no t values".into());
+    }
+    effects.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let df = fit.residual_df as f64;
+    let k = effects.len();
+    let t_crit = t_quantile_upper(alpha / 2.0, df).filter(|v| v.is_finite());
+    let bonf = t_quantile_upper(alpha / (2.0 * k as f64), df).filter(|v| v.is_finite());
+    let top = effects
+        .iter()
+        .map(|e| e.1)
+        .chain(t_crit)
+        .chain(bonf)
+        .fold(0.0f64, f64::max)
+        * 1.1;
+    svg_of(|root| {
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Pareto chart of standardised effects (screening)",
+                (FONT, 20),
+            )
+            .margin(12)
+            .x_label_area_size(50)
+            .y_label_area_size(60)
+            // Integer ranges are inclusive in plotters: k segments are 0..k−1.
+            .build_cartesian_2d(
+                (0..k.saturating_sub(1).max(1)).into_segmented(),
+                0.0..top.max(1.0),
+            )?;
+        let names: Vec<String> = effects.iter().map(|e| e.0.clone()).collect();
+        styled(&mut chart.configure_mesh())
+            .disable_x_mesh()
+            .x_labels(k)
+            .x_label_formatter(&|v| match v {
+                SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .y_label_formatter(&tick)
+            .x_desc("effect (sorted by |t|)")
+            .y_desc("|t| of the coded coefficient")
+            .draw()?;
+        let bar = |i: usize, t: f64, colour: RGBColor| {
+            let mut r = Rectangle::new(
+                [
+                    (SegmentValue::Exact(i), 0.0),
+                    (SegmentValue::Exact(i + 1), t),
+                ],
+                colour.filled(),
+            );
+            r.set_margin(0, 0, 6, 6);
+            r
+        };
+        let above = |t: f64| t_crit.is_some_and(|c| t > c);
+        for (sig, colour, label) in [
+            (true, SIG, "significant (|t| above the line)"),
+            (false, BAR, "not significant"),
+        ] {
+            let bars: Vec<_> = effects
+                .iter()
+                .enumerate()
+                .filter(|(_, (_, t))| above(*t) == sig)
+                .map(|(i, (_, t))| bar(i, *t, colour))
+                .collect();
+            if !bars.is_empty() {
+                chart.draw_series(bars)?.label(label).legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled())
+                });
+            }
+        }
+        if let Some(c) = t_crit {
+            chart
+                .draw_series(LineSeries::new(
+                    [(SegmentValue::Exact(0), c), (SegmentValue::Last, c)],
+                    BLACK.stroke_width(2),
+                ))?
+                .label(format!("t critical {} (α = {alpha}, df {df})", f4(c)))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        }
+        if let Some(b) = bonf {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(SegmentValue::Exact(0), b), (SegmentValue::Last, b)],
+                    6,
+                    4,
+                    GREY.stroke_width(2),
+                ))?
+                .label(format!("Bonferroni limit {} ({k} effects)", f4(b)))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREY.stroke_width(2)));
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    })
+}
+
+fn climb(
+    response: &str,
+    unit: &str,
+    y: &[f64],
+    rel: &[Option<f64>],
+    best: usize,
+    target: Option<f64>,
+) -> Res<String> {
+    let n = y.len();
+    let (lo, hi) = span(y.iter().copied().chain(target)).ok_or("no finite response")?;
+    // Head room above the data for the legend.
+    let hi = lo + 1.45 * (hi - lo);
+    let rels: Vec<(f64, f64)> = rel
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.filter(|v| v.is_finite()).map(|v| ((i + 1) as f64, v)))
+        .collect();
+    let rel_top = rels.iter().map(|r| r.1).fold(0.0f64, f64::max).max(1.0) * 1.5;
+    let pts: Vec<(f64, f64)> = y
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.is_finite())
+        .map(|(i, v)| ((i + 1) as f64, *v))
+        .collect();
+    svg_of(|root| {
+        let xr = 0.5..n as f64 + 0.5;
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Steepest climb", (FONT, 20))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(65)
+            .right_y_label_area_size(65)
+            .build_cartesian_2d(xr.clone(), lo..hi)?
+            .set_secondary_coord(xr, 0.0..rel_top);
+        styled(&mut chart.configure_mesh())
+            .disable_x_mesh()
+            .x_labels(n)
+            .x_label_formatter(&|v| {
+                let r = v.round();
+                if (v - r).abs() < 1e-6 && r >= 1.0 {
+                    format!("{r}")
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&tick)
+            .x_desc("step")
+            .y_desc(format!("{response} ({unit})"))
+            .draw()?;
+        if !rels.is_empty() {
+            chart
+                .configure_secondary_axes()
+                .y_desc("relative error (%)")
+                .y_label_formatter(&tick)
+                .draw()?;
+            chart
+                .draw_secondary_series(DashedLineSeries::new(
+                    rels.iter().copied(),
+                    6,
+                    4,
+                    SIG.stroke_width(2),
+                ))?
+                .label("relative error to the target (right axis)")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], SIG.stroke_width(2)));
+            chart.draw_secondary_series(
+                rels.iter()
+                    .map(|p| TriangleMarker::new(*p, 6, SIG.filled())),
+            )?;
+        }
+        if let Some(t) = target.filter(|t| t.is_finite()) {
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.5, t), (n as f64 + 0.5, t)],
+                    GREY.stroke_width(1),
+                ))?
+                .label(format!("target {} {unit}", f4(t)))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREY));
+        }
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), BAR.stroke_width(2)))?
+            .label(format!("{response} (left axis)"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BAR.stroke_width(2)));
+        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, BAR.filled())))?;
+        if let Some(p) = pts.iter().find(|p| p.0 as usize == best) {
+            chart
+                .draw_series([Circle::new(*p, 9, BLACK.stroke_width(2))])?
+                .label(format!("best step ({best})"))
+                .legend(|(x, y)| Circle::new((x + 10, y), 6, BLACK.stroke_width(2)));
+            chart.draw_series([Text::new(
+                format!("best: step {best}"),
+                (p.0 + 0.12, p.1),
+                (FONT, 14),
+            )])?;
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+        Ok(())
+    })
+}
+
+struct Contour<'a> {
+    response: &'a str,
+    axes: [String; 2],
+    ij: (usize, usize),
+    ranges: [crate::doe::Range; 2],
+    /// Coded values of all factors (the two plotted are overwritten).
+    at: &'a [f64],
+    mark_optimum: bool,
+    caption: &'a str,
+}
+
+/// A perceptually ordered colour scale (viridis anchors), t in [0, 1].
+fn colour(t: f64) -> RGBColor {
+    const A: [(u8, u8, u8); 6] = [
+        (68, 1, 84),
+        (65, 68, 135),
+        (42, 120, 142),
+        (34, 168, 132),
+        (122, 209, 81),
+        (253, 231, 37),
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * (A.len() - 1) as f64;
+    let k = (t.floor() as usize).min(A.len() - 2);
+    let f = t - k as f64;
+    let mix = |a: u8, b: u8| (a as f64 + f * (b as f64 - a as f64)).round() as u8;
+    RGBColor(
+        mix(A[k].0, A[k + 1].0),
+        mix(A[k].1, A[k + 1].1),
+        mix(A[k].2, A[k + 1].2),
+    )
+}
+
+/// Round contour levels spanning [lo, hi] in steps of 1, 2, 2.5 or 5 × 10ᵏ: at most
+/// about `n` bands.
+fn levels(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    let raw = (hi - lo) / n as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 2.5, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let start = (lo / step).floor() * step;
+    let mut v = vec![start];
+    while v[v.len() - 1] < hi && v.len() < 64 {
+        v.push(start + v.len() as f64 * step);
+    }
+    v
+}
+
+/// Marching squares on a grid of node values: line segments where z crosses `level`,
+/// in grid coordinates (column, row).
+fn crossings(z: &[Vec<f64>], level: f64) -> Vec<[(f64, f64); 2]> {
+    let mut segs = Vec::new();
+    let rows = z.len();
+    let cols = z.first().map_or(0, |r| r.len());
+    for r in 0..rows.saturating_sub(1) {
+        for c in 0..cols.saturating_sub(1) {
+            // corners: (c, r), (c+1, r), (c+1, r+1), (c, r+1)
+            let corners = [
+                ((c as f64, r as f64), z[r][c]),
+                (((c + 1) as f64, r as f64), z[r][c + 1]),
+                (((c + 1) as f64, (r + 1) as f64), z[r + 1][c + 1]),
+                ((c as f64, (r + 1) as f64), z[r + 1][c]),
+            ];
+            let mut pts = Vec::new();
+            for e in 0..4 {
+                let (p, a) = corners[e];
+                let (q, b) = corners[(e + 1) % 4];
+                if (a < level) != (b < level) {
+                    let f = (level - a) / (b - a);
+                    pts.push((p.0 + f * (q.0 - p.0), p.1 + f * (q.1 - p.1)));
+                }
+            }
+            if pts.len() == 2 {
+                segs.push([pts[0], pts[1]]);
+            } else if pts.len() == 4 {
+                // saddle: pair by the cell-centre value
+                let centre = 0.25 * corners.iter().map(|c| c.1).sum::<f64>();
+                if (centre < level) == (corners[0].1 < level) {
+                    segs.push([pts[0], pts[3]]);
+                    segs.push([pts[1], pts[2]]);
+                } else {
+                    segs.push([pts[0], pts[1]]);
+                    segs.push([pts[2], pts[3]]);
+                }
+            }
+        }
+    }
+    segs
+}
+
+/// Joins segments sharing end points into polylines.
+fn chain(mut segs: Vec<[(f64, f64); 2]>) -> Vec<Vec<(f64, f64)>> {
+    let close = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9;
+    let mut lines = Vec::new();
+    while let Some([a, b]) = segs.pop() {
+        let mut line = std::collections::VecDeque::from([a, b]);
+        loop {
+            let mut grew = false;
+            let mut k = 0;
+            while k < segs.len() {
+                let [p, q] = segs[k];
+                let (front, back) = (line[0], line[line.len() - 1]);
+                if close(p, back) {
+                    line.push_back(q);
+                } else if close(q, back) {
+                    line.push_back(p);
+                } else if close(p, front) {
+                    line.push_front(q);
+                } else if close(q, front) {
+                    line.push_front(p);
+                } else {
+                    k += 1;
+                    continue;
+                }
+                segs.swap_remove(k);
+                grew = true;
+            }
+            if !grew {
+                break;
+            }
+        }
+        lines.push(line.into_iter().collect());
+    }
+    lines
+}
+
+fn contour(fit: &Fit, c: &Contour) -> Res<String> {
+    // Cells on an N × N grid over coded [−1, 1]²; contour lines on every STRIDE-th node.
+    const N: usize = 160;
+    const STRIDE: usize = 4;
+    let (i, j) = c.ij;
+    let [ri, rj] = c.ranges;
+    // z at the nodes of an (N+1)² grid.
+    let coded = |k: usize| -1.0 + 2.0 * k as f64 / N as f64;
+    let mut z = vec![vec![0.0; N + 1]; N + 1];
+    let mut x = c.at.to_vec();
+    for (r, row) in z.iter_mut().enumerate() {
+        for (col, v) in row.iter_mut().enumerate() {
+            x[i] = coded(col);
+            x[j] = coded(r);
+            *v = stats::predict(fit, &x);
+        }
+    }
+    if z.iter().flatten().any(|v| !v.is_finite()) {
+        return Err("non-finite surface".into());
+    }
+    let coarse: Vec<Vec<f64>> = z
+        .iter()
+        .step_by(STRIDE)
+        .map(|row| row.iter().step_by(STRIDE).copied().collect())
+        .collect();
+    let zmin = z.iter().flatten().copied().fold(f64::INFINITY, f64::min);
+    let zmax = z
+        .iter()
+        .flatten()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
+    let lv = if zmax > zmin {
+        levels(zmin, zmax, 10)
+    } else {
+        vec![zmin - 0.5, zmin + 0.5]
+    };
+    let (l0, l1) = (lv[0], *lv.last().unwrap_or(&(lv[0] + 1.0)));
+    let band = |v: f64| {
+        lv.iter()
+            .rposition(|l| v >= *l)
+            .unwrap_or(0)
+            .min(lv.len().saturating_sub(2))
+    };
+    let band_colour = |b: usize| colour((b as f64 + 0.5) / (lv.len() - 1).max(1) as f64);
+    let nat = |k: f64, r: &crate::doe::Range| r.center() + (-1.0 + 2.0 * k / N as f64) * r.half();
+    svg_of(|root| {
+        let (left, right) = root.split_horizontally(W - 120);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(c.caption, (FONT, 19))
+            .margin(12)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(ri.low..ri.high, rj.low..rj.high)?;
+        // Filled bands: cells coloured by the band of their centre, merged along rows.
+        let mut cells = Vec::new();
+        for r in 0..N {
+            let mut start = 0;
+            while start < N {
+                let centre = |col: usize| {
+                    0.25 * (z[r][col] + z[r][col + 1] + z[r + 1][col] + z[r + 1][col + 1])
+                };
+                let b = band(centre(start));
+                let mut end = start + 1;
+                while end < N && band(centre(end)) == b {
+                    end += 1;
+                }
+                cells.push(Rectangle::new(
+                    [
+                        (nat(start as f64, &ri), nat(r as f64, &rj)),
+                        (nat(end as f64, &ri), nat((r + 1) as f64, &rj)),
+                    ],
+                    band_colour(b).filled(),
+                ));
+                start = end;
+            }
+        }
+        chart.draw_series(cells)?;
+        for l in &lv {
+            for line in chain(crossings(&coarse, *l)) {
+                let k = STRIDE as f64;
+                chart.draw_series([PathElement::new(
+                    line.iter()
+                        .map(|(col, row)| (nat(k * col, &ri), nat(k * row, &rj)))
+                        .collect::<Vec<_>>(),
+                    BLACK.mix(0.55).stroke_width(1),
+                )])?;
+            }
+        }
+        styled(&mut chart.configure_mesh())
+            .disable_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc(c.axes[0].as_str())
+            .y_desc(c.axes[1].as_str())
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 14))
+            .draw()?;
+        if c.mark_optimum {
+            let p = (
+                ri.center() + c.at[i] * ri.half(),
+                rj.center() + c.at[j] * rj.half(),
+            );
+            if p.0.is_finite() && p.1.is_finite() {
+                chart.draw_series([Cross::new(p, 7, WHITE.stroke_width(3))])?;
+                chart.draw_series([Cross::new(p, 6, RED.stroke_width(2))])?;
+                // White on the dark lower bands, black on the light upper ones.
+                let b = band(stats::predict(fit, c.at));
+                let ink = if 2 * b + 1 < lv.len() - 1 {
+                    WHITE
+                } else {
+                    BLACK
+                };
+                chart.draw_series([Text::new(
+                    "  optimum",
+                    p,
+                    (FONT, 14).into_font().color(&ink),
+                )])?;
+            }
+        }
+        // The colour legend: one box per band, labelled with the levels.
+        let mut legend = ChartBuilder::on(&right)
+            .margin_top(37)
+            .margin_bottom(62)
+            .margin_right(8)
+            .y_label_area_size(75)
+            .build_cartesian_2d(0.0..1.0, l0..l1)?;
+        styled(&mut legend.configure_mesh())
+            .disable_mesh()
+            .disable_x_axis()
+            .y_labels(lv.len())
+            .y_label_formatter(&tick)
+            .y_desc(c.response)
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .draw()?;
+        legend.draw_series(
+            lv.windows(2)
+                .enumerate()
+                .map(|(b, w)| Rectangle::new([(0.0, w[0]), (1.0, w[1])], band_colour(b).filled())),
+        )?;
+        Ok(())
+    })
+}
+
+fn predicted_vs_actual(fit: &Fit, label: &str) -> Res<String> {
+    let pts: Vec<(f64, f64)> = fit
+        .runs
+        .iter()
+        .map(|r| (r.actual, r.predicted))
+        .filter(|(a, p)| a.is_finite() && p.is_finite())
+        .collect();
+    let (lo, hi) = span(pts.iter().flat_map(|p| [p.0, p.1])).ok_or("nothing finite")?;
+    svg_of(|root| {
+        let mut chart = builder(&root, "Predicted vs actual (reduced model)")
+            .build_cartesian_2d(lo..hi, lo..hi)?;
+        styled(&mut chart.configure_mesh())
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc(format!("actual {label}"))
+            .y_desc(format!("predicted {label}"))
+            .draw()?;
+        chart
+            .draw_series(LineSeries::new([(lo, lo), (hi, hi)], GREY.stroke_width(1)))?
+            .label("predicted = actual")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREY));
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new(*p, 4, BAR.filled())))?
+            .label("run")
+            .legend(|(x, y)| Circle::new((x + 10, y), 4, BAR.filled()));
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+        Ok(())
+    })
+}
+
+fn residuals(fit: &Fit, label: &str, unit: &str, by_run: bool) -> Res<String> {
+    let pts: Vec<(f64, f64)> = fit
+        .runs
+        .iter()
+        .map(|r| (if by_run { r.run as f64 } else { r.predicted }, r.residual))
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .collect();
+    let (x0, x1) = if by_run {
+        (0.5, pts.len() as f64 + 0.5)
+    } else {
+        span(pts.iter().map(|p| p.0)).ok_or("nothing finite")?
+    };
+    let m = pts.iter().map(|p| p.1.abs()).fold(0.0f64, f64::max);
+    let m = if m > 0.0 { 1.15 * m } else { 1.0 };
+    let title = if by_run {
+        "Residuals vs run order (reduced model)"
+    } else {
+        "Residuals vs predicted (reduced model)"
+    };
+    svg_of(|root| {
+        let mut chart = builder(&root, title).build_cartesian_2d(x0..x1, -m..m)?;
+        styled(&mut chart.configure_mesh())
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc(if by_run {
+                "run (design order)".to_string()
+            } else {
+                format!("predicted {label}")
+            })
+            .y_desc(format!("residual, actual − predicted ({unit})"))
+            .draw()?;
+        chart.draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], BLACK))?;
+        if by_run {
+            chart.draw_series(LineSeries::new(pts.iter().copied(), BAR.mix(0.5)))?;
+        }
+        chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, BAR.filled())))?;
+        Ok(())
+    })
+}
+
+struct Verify<'a> {
+    label: &'a str,
+    unit: &'a str,
+    runs: &'a [f64],
+    mean: f64,
+    predicted: Option<f64>,
+    target: Option<f64>,
+    tolerance_percent: f64,
+    level: f64,
+    interval: Option<[f64; 2]>,
+}
+
+fn verify(v: &Verify) -> Res<String> {
+    let pts: Vec<(f64, f64)> = v
+        .runs
+        .iter()
+        .enumerate()
+        .filter(|(_, y)| y.is_finite())
+        .map(|(i, y)| ((i + 1) as f64, *y))
+        .collect();
+    if pts.is_empty() {
+        return Err("no finite run".into());
+    }
+    let tol = v
+        .target
+        .filter(|t| t.is_finite() && v.tolerance_percent.is_finite())
+        .map(|t| {
+            let d = t.abs() * v.tolerance_percent / 100.0;
+            [t - d, t + d]
+        });
+    let interval = v.interval.filter(|[a, b]| a.is_finite() && b.is_finite());
+    let (lo, hi) = span(
+        pts.iter()
+            .map(|p| p.1)
+            .chain([v.mean])
+            .chain(v.predicted)
+            .chain(v.target)
+            .chain(tol.into_iter().flatten())
+            .chain(interval.into_iter().flatten()),
+    )
+    .ok_or("nothing finite")?;
+    // Head room above the data for the legend.
+    let hi = lo + 1.6 * (hi - lo);
+    let n = pts.len() as f64;
+    let (x0, x1) = (0.5, n + 0.5);
+    svg_of(|root| {
+        let mut chart = builder(&root, "Verification").build_cartesian_2d(x0..x1, lo..hi)?;
+        styled(&mut chart.configure_mesh())
+            .disable_x_mesh()
+            .x_labels(pts.len())
+            .x_label_formatter(&|x| {
+                let r = x.round();
+                if (x - r).abs() < 1e-6 && r >= 1.0 {
+                    format!("{r}")
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&tick)
+            .x_desc("verification run")
+            .y_desc(v.label)
+            .draw()?;
+        if let Some([a, b]) = interval {
+            let band = RGBColor(120, 160, 220).mix(0.3);
+            chart
+                .draw_series([Rectangle::new([(x0, a), (x1, b)], band.filled())])?
+                .label(format!(
+                    "{} % prediction interval {} .. {} {}",
+                    short(100.0 * v.level),
+                    f4(a),
+                    f4(b),
+                    v.unit
+                ))
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], band.filled()));
+        }
+        if let Some([a, b]) = tol {
+            chart
+                .draw_series(
+                    [a, b].map(|y| {
+                        PathElement::new([(x0, y), (x1, y)], SIG.mix(0.6).stroke_width(1))
+                    }),
+                )?
+                .label(format!(
+                    "target ± {} % (tolerance)",
+                    short(v.tolerance_percent)
+                ))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], SIG.mix(0.6)));
+        }
+        if let Some(p) = v.predicted.filter(|p| p.is_finite()) {
+            chart
+                .draw_series(LineSeries::new([(x0, p), (x1, p)], BAR.stroke_width(2)))?
+                .label(format!("predicted {} {}", f4(p), v.unit))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BAR.stroke_width(2)));
+        }
+        if let Some(t) = v.target.filter(|t| t.is_finite()) {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(x0, t), (x1, t)],
+                    8,
+                    4,
+                    SIG.stroke_width(2),
+                ))?
+                .label(format!("target {} {}", f4(t), v.unit))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], SIG.stroke_width(2)));
+        }
+        if v.mean.is_finite() {
+            chart
+                .draw_series(LineSeries::new(
+                    [(x0, v.mean), (x1, v.mean)],
+                    BLACK.stroke_width(2),
+                ))?
+                .label(format!("mean of the runs {} {}", f4(v.mean), v.unit))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        }
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new(*p, 5, BLACK.filled())))?
+            .label("run")
+            .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A saddle z = x·y on a 3×3 grid: the zero contour passes through the centre; a
+    /// level above the maximum crosses nothing.
+    #[test]
+    fn marching_squares() {
+        let z: Vec<Vec<f64>> = (0..3)
+            .map(|r| {
+                (0..3)
+                    .map(|c| (c as f64 - 1.0) * (r as f64 - 1.0))
+                    .collect()
+            })
+            .collect();
+        assert!(crossings(&z, 2.0).is_empty());
+        // z = 1 at two opposite corners: one segment cuts off each.
+        let segs = crossings(&z, 0.5);
+        assert_eq!(segs.len(), 2);
+        for [p, q] in &segs {
+            for (c, r) in [p, q] {
+                let v = (c - 1.0) * (r - 1.0);
+                assert!(
+                    (v - 0.5).abs() < 1e-12,
+                    "on an edge, linear interpolation: {v}"
+                );
+            }
+        }
+        assert_eq!(chain(segs).len(), 2);
+        // A level line across a 3×1 strip is one polyline of two segments.
+        let strip = vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 1.0]];
+        let lines = chain(crossings(&strip, 0.5));
+        assert_eq!(lines.len(), 1);
+        assert_eq!(lines[0].len(), 3);
+    }
+
+    #[test]
+    fn round_levels() {
+        // A span of 6.7 in at most 10 bands: steps of 1 (0.5 would need 14).
+        let l = levels(38.2, 44.9, 10);
+        assert_eq!(l, [38.0, 39.0, 40.0, 41.0, 42.0, 43.0, 44.0, 45.0]);
+        let l = levels(0.012, 0.031, 10);
+        assert!(l[0] <= 0.012 && *l.last().expect("levels") >= 0.031);
+        assert!((l[1] - l[0] - 0.002).abs() < 1e-12, "{l:?}");
+    }
+
+    #[test]
+    fn colours_span_the_scale() {
+        assert_eq!(colour(0.0), RGBColor(68, 1, 84));
+        assert_eq!(colour(1.0), RGBColor(253, 231, 37));
+        assert_eq!(colour(f64::NAN), colour(0.0));
+    }
+}

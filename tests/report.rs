@@ -1,0 +1,313 @@
+//! The reports end to end through `calib run`: report.html and the SVG plots of the
+//! replayed study (specs/sugarcane_replay.calib, recorded backend: instant), and the
+//! verification with its prediction interval on a small external-backend campaign.
+
+mod stats_common;
+use stats_common::EQ13;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("calib-report-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp");
+    d
+}
+
+/// `calib run SPEC --out DIR/out --store DIR/store -q`; the out dir.
+fn run(spec: &Path, dir: &Path) -> PathBuf {
+    let out = dir.join("out");
+    let status = Command::new(env!("CARGO_BIN_EXE_calib"))
+        .arg("run")
+        .arg(spec)
+        .arg("--out")
+        .arg(&out)
+        .arg("--store")
+        .arg(dir.join("store"))
+        .arg("-q")
+        .status()
+        .expect("calib run");
+    assert!(status.success(), "calib run {}", spec.display());
+    out
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Well-formed enough to be an SVG: one `<svg>` root, every element closed in order,
+/// quotes respected inside tags, and no non-finite number anywhere.
+fn check_svg(name: &str, svg: &str) {
+    let s = svg.trim();
+    assert!(s.starts_with("<svg"), "{name}: does not start with <svg");
+    assert!(s.ends_with("</svg>"), "{name}: does not end with </svg>");
+    let b = s.as_bytes();
+    let mut stack: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        // Find the end of the tag, skipping quoted attribute values.
+        let mut j = i + 1;
+        let mut quote = None;
+        while j < b.len() {
+            match (quote, b[j]) {
+                (None, b'"') | (None, b'\'') => quote = Some(b[j]),
+                (Some(q), c) if c == q => quote = None,
+                (None, b'>') => break,
+                _ => {}
+            }
+            j += 1;
+        }
+        assert!(j < b.len(), "{name}: unterminated tag at byte {i}");
+        let tag = &s[i + 1..j];
+        let tname: String = tag
+            .trim_start_matches('/')
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == ':')
+            .collect();
+        if tag.starts_with('/') {
+            assert_eq!(
+                stack.pop().as_deref(),
+                Some(tname.as_str()),
+                "{name}: </{tname}> closes the wrong element"
+            );
+        } else if !tag.ends_with('/') && !tag.starts_with('?') && !tag.starts_with('!') {
+            stack.push(tname);
+        }
+        if stack.is_empty() {
+            assert_eq!(j + 1, b.len(), "{name}: content after the root element");
+        }
+        i = j + 1;
+    }
+    assert!(stack.is_empty(), "{name}: unclosed {stack:?}");
+    for tok in s.split(|c: char| !(c.is_ascii_alphanumeric() || "+-.".contains(c))) {
+        let t = tok.trim_start_matches(['+', '-']).to_ascii_lowercase();
+        assert!(
+            !matches!(t.as_str(), "nan" | "inf" | "infinity"),
+            "{name}: non-finite value `{tok}`"
+        );
+    }
+}
+
+/// Attribute `key` of a tag's text.
+fn attr(tag: &str, key: &str) -> Option<f64> {
+    let k = format!(" {key}=\"");
+    let i = tag.find(&k)? + k.len();
+    tag[i..].split('"').next()?.parse().ok()
+}
+
+/// The terms of a printed coded equation "Coded: y = b0 + b1 t1 − b2 t2 …".
+fn parse_equation(line: &str) -> Vec<(String, f64)> {
+    let rhs = line.split(" = ").nth(1).expect("equation");
+    let mut toks = rhs.split_whitespace();
+    let mut terms = vec![(
+        "Intercept".to_string(),
+        toks.next().expect("b0").parse().expect("b0"),
+    )];
+    while let (Some(sign), Some(v), Some(t)) = (toks.next(), toks.next(), toks.next()) {
+        let v: f64 = v.parse().expect("coefficient");
+        terms.push((t.to_string(), if sign == "−" { -v } else { v }));
+    }
+    terms
+}
+
+#[test]
+fn replay_writes_html_and_plots() {
+    let dir = tmpdir("replay");
+    let out = run(&root().join("specs/sugarcane_replay.calib"), &dir);
+    for f in ["report.json", "report.md", "report.html", "runs.csv"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Only the plots of stages that ran: no verification in the replay.
+    let mut plots: Vec<String> = std::fs::read_dir(out.join("plots"))
+        .expect("plots/")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .collect();
+    plots.sort();
+    for f in [
+        "pareto.svg",
+        "climb.svg",
+        "contour_x1_x8.svg",
+        "contour_x4_x11.svg",
+        "predicted_vs_actual.svg",
+        "residuals_vs_predicted.svg",
+        "residuals_vs_run.svg",
+    ] {
+        assert!(plots.iter().any(|p| p == f), "{f} missing from {plots:?}");
+    }
+    assert!(!plots.iter().any(|p| p == "verify.svg"));
+    let html = read(&out.join("report.html"));
+    for p in &plots {
+        let svg = read(&out.join("plots").join(p));
+        check_svg(p, &svg);
+        // Inlined in the page, verbatim.
+        assert!(
+            html.contains(svg.trim()),
+            "{p} is not inlined in report.html"
+        );
+    }
+
+    // Pareto: the bars above the t-critical line are exactly x1, x4, x8 and x11 (Table
+    // 3). The line is the first black polyline of width 2 (the legend's swatch is a
+    // later one); bars are <rect>s whose horizontal extent holds their label.
+    let svg = read(&out.join("plots/pareto.svg"));
+    let tags: Vec<&str> = svg.split('<').collect();
+    let line_y = tags
+        .iter()
+        .find(|t| {
+            t.starts_with("polyline")
+                && t.contains("stroke=\"#000000\"")
+                && t.contains("stroke-width=\"2\"")
+        })
+        .and_then(|t| {
+            let pts = t.split("points=\"").nth(1)?;
+            pts.split([',', ' ']).nth(1)?.parse::<f64>().ok()
+        })
+        .expect("significance line");
+    let labels: Vec<(String, f64)> = tags
+        .iter()
+        .filter(|t| t.starts_with("text") && t.contains("text-anchor=\"middle\""))
+        .filter_map(|t| {
+            let (head, body) = t.split_once('>')?;
+            let name = body.trim();
+            (name.starts_with('x') && name[1..].chars().all(|c| c.is_ascii_digit()))
+                .then(|| (name.to_string(), attr(head, "x").unwrap_or(f64::NAN)))
+        })
+        .collect();
+    assert_eq!(labels.len(), 13, "one label per effect: {labels:?}");
+    let mut above = Vec::new();
+    for t in tags.iter().filter(|t| t.starts_with("rect")) {
+        let (Some(x), Some(y), Some(w), Some(h)) = (
+            attr(t, "x"),
+            attr(t, "y"),
+            attr(t, "width"),
+            attr(t, "height"),
+        ) else {
+            continue;
+        };
+        // A bar stands on the axis, below the line; legend swatches and the background
+        // do not fit that.
+        if let Some((name, _)) = labels.iter().find(|(_, lx)| *lx > x && *lx < x + w) {
+            if w < 100.0 && y + h > line_y && y < line_y {
+                above.push(name.clone());
+            }
+        }
+    }
+    above.sort();
+    assert_eq!(above, ["x1", "x11", "x4", "x8"]);
+
+    // report.html: the reduced model's coded equation is eq. 13.
+    let plain = html.replace("&#39;", "'").replace("&amp;", "&");
+    let reduced = plain
+        .lines()
+        .filter(|l| l.contains("Coded: funnel.stacking_angle = "))
+        .nth(1)
+        .expect("the reduced model's coded equation");
+    let line = reduced.trim_start_matches("<p>").trim_end_matches("</p>");
+    let terms = parse_equation(line);
+    assert_eq!(terms.len(), EQ13.len(), "{line}");
+    // Reference: the study's eq. 13 (stats_common::EQ13); tolerance its printed digits
+    // plus half the report's last (4 significant digits: 5e-5 at most here).
+    for (term, v, tol) in EQ13 {
+        let got = terms
+            .iter()
+            .find(|(t, _)| t == term)
+            .unwrap_or_else(|| panic!("no term `{term}` in {line}"))
+            .1;
+        assert!((got - v).abs() <= tol + 5e-5, "eq. 13 {term}: {got} vs {v}");
+    }
+    // Self-contained: no script, no external resource, no link.
+    for bad in ["<script", "<link", "src=", "href=", "@import", "url("] {
+        assert!(!html.contains(bad), "report.html contains {bad}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A campaign on a smooth "simulator" with a little deterministic noise (a shell awk
+/// one-liner), ending in 3 verification runs at the optimum. The study name carries
+/// markup, which report.html must escape.
+fn verify_spec(dir: &Path) -> PathBuf {
+    let spec = r#"study "verify <b>bold</b> & co" { seed 5 }
+material m { density 1000 kg/m3  poisson 0.3  shear_modulus 1 MPa }
+particle p { material m  shape sphere(diameter 1 mm) }
+contact hertz_mindlin
+parameter a "a" in 0.2 .. 0.8
+parameter b "b" in 0.2 .. 0.8
+parameter c "c" in 0.2 .. 0.8
+interaction m ~ m { restitution 0.5  static_friction a  rolling_friction 0 }
+interaction default { restitution 0.5  static_friction b }
+test t {
+  body floor plane() { material m }
+  factory f { region box(min (-1, -1, 1) mm, max (1, 1, 2) mm)  feed p(mass 1 g, rate 1 g/s) }
+  run { end 1 s }
+  response y = kinetic_energy()
+  backend external(command "awk 'BEGIN { n = 0.05*sin(1000*{a} + 37*{b} + 13*{c} + {seed}); print \"{\\\"y\\\": \" 1 + {a} + 2*{b}*{b} - {c} + 0.3*{a}*{c} + n \"}\" }'")
+}
+measure t.y = 2.1 J
+design {
+  surface box_behnken(centers 3)
+  optimise target(t.y)
+  verify replicates(3)
+}
+"#;
+    let path = dir.join("verify.calib");
+    std::fs::write(&path, spec).expect("write spec");
+    path
+}
+
+#[test]
+fn verification_reports_its_prediction_interval() {
+    let dir = tmpdir("verify");
+    let out = run(&verify_spec(&dir), &dir);
+    let json: serde_json::Value =
+        serde_json::from_str(&read(&out.join("report.json"))).expect("report.json");
+    let v = json["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .find(|s| s["kind"] == "verify")
+        .expect("a verify stage");
+    let runs: Vec<f64> = v["runs"]
+        .as_array()
+        .expect("runs")
+        .iter()
+        .map(|r| r.as_f64().expect("run"))
+        .collect();
+    assert_eq!(runs.len(), 3);
+    let mean = v["mean"].as_f64().expect("mean");
+    assert!((mean - runs.iter().sum::<f64>() / 3.0).abs() < 1e-12);
+    assert_eq!(v["prediction_level"].as_f64(), Some(0.95));
+    let pi = v["prediction_interval"].as_array().expect("an interval");
+    let (lo, hi) = (pi[0].as_f64().expect("lo"), pi[1].as_f64().expect("hi"));
+    let predicted = v["predicted"].as_f64().expect("predicted");
+    // Symmetric about the prediction, and wider than nothing (the noise is ±0.05).
+    assert!(lo < predicted && predicted < hi);
+    assert!((0.5 * (lo + hi) - predicted).abs() < 1e-9);
+    assert!(hi - lo > 0.01 && hi - lo < 1.0, "width {}", hi - lo);
+    let inside = v["inside_prediction_interval"].as_bool().expect("inside");
+    assert_eq!(inside, lo <= mean && mean <= hi);
+
+    let html = read(&out.join("report.html"));
+    let word = if inside { "inside" } else { "outside" };
+    assert!(
+        html.contains(&format!("the mean is <strong>{word}</strong>")),
+        "report.html states the verification is {word}"
+    );
+    assert!(read(&out.join("report.md")).contains(&format!("the mean is **{word}**")));
+    // Escaped, never markup.
+    assert!(html.contains("verify &lt;b&gt;bold&lt;/b&gt; &amp; co"));
+    assert!(!html.contains("<b>bold"));
+    let svg = read(&out.join("plots/verify.svg"));
+    check_svg("verify.svg", &svg);
+    assert!(svg.contains("95 % prediction interval"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
