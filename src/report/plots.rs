@@ -652,7 +652,8 @@ fn contour(fit: &Fit, c: &Contour) -> Res<String> {
         .flatten()
         .copied()
         .fold(f64::NEG_INFINITY, f64::max);
-    let lv = if zmax > zmin {
+    // A flat surface (to rounding) gets one band around its value.
+    let lv = if zmax - zmin > 1e-9 * zmax.abs().max(zmin.abs()).max(1e-300) {
         levels(zmin, zmax, 10)
     } else {
         vec![zmin - 0.5, zmin + 0.5]
@@ -1002,6 +1003,52 @@ mod tests {
         let l = levels(0.012, 0.031, 10);
         assert!(l[0] <= 0.012 && *l.last().expect("levels") >= 0.031);
         assert!((l[1] - l[0] - 0.002).abs() < 1e-12, "{l:?}");
+    }
+
+    /// Non-finite inputs are left out, a flat surface still draws, a fit without t
+    /// values has no Pareto chart: never a NaN in the SVG.
+    #[test]
+    fn degenerate_inputs_draw_no_nan() {
+        let clean = |svg: &str| !svg.contains("NaN") && !svg.contains("inf");
+        let v = verify(&Verify {
+            label: "t.y (J)",
+            unit: "J",
+            runs: &[1.0, f64::NAN, 1.0],
+            mean: 1.0,
+            predicted: Some(f64::INFINITY),
+            target: None,
+            tolerance_percent: 5.0,
+            level: 0.95,
+            interval: Some([f64::NAN, 2.0]),
+        })
+        .expect("svg");
+        assert!(clean(&v));
+        let x = vec![
+            vec![-1.0, -1.0],
+            vec![1.0, -1.0],
+            vec![-1.0, 1.0],
+            vec![1.0, 1.0],
+            vec![0.0, 0.0],
+        ];
+        let names = vec!["a".to_string(), "b".to_string()];
+        let model = stats::Model::standard(stats::Order::TwoFi, &names);
+        let flat = stats::fit(&x, &[2.0; 5], &model, &Default::default()).expect("fit");
+        let svg = contour(
+            &flat,
+            &Contour {
+                response: "t.y (J)",
+                axes: ["a".into(), "b".into()],
+                ij: (0, 1),
+                ranges: [crate::doe::Range::new(0.2, 0.8); 2],
+                at: &[0.0, 0.0],
+                mark_optimum: true,
+                caption: "a × b",
+            },
+        )
+        .expect("svg");
+        assert!(clean(&svg));
+        assert!(pareto(&flat, 0.05).is_err(), "no t values, no chart");
+        assert!(climb("t.y", "J", &[f64::NAN], &[None], 1, None).is_err());
     }
 
     #[test]
