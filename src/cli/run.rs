@@ -189,7 +189,10 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let plots = report::plots(&campaign, &report::factor_info(&spec));
+    let (plots, skipped) = report::plots(&campaign, &report::factor_info(&spec));
+    for why in &skipped {
+        eprintln!("warning: plot not drawn: {why}");
+    }
     let mut files = vec![
         ("report.json".to_string(), json),
         (

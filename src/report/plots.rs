@@ -35,10 +35,11 @@ const BAR: RGBColor = RGBColor(70, 110, 170);
 const SIG: RGBColor = RGBColor(200, 80, 40);
 const GREY: RGBColor = RGBColor(120, 120, 120);
 
-/// The plots of a campaign, in stage order. A plot that cannot be drawn (nothing finite
-/// to show) is left out.
-pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> Vec<Plot> {
+/// The plots of a campaign, in stage order, and the plots that could not be drawn
+/// (nothing finite to show, no t values), each as "file: why".
+pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, Vec<String>) {
     let mut out = Vec::new();
+    let mut skipped = Vec::new();
     let optimum = c.stages.iter().find_map(|s| match s {
         StageResult::Optimise {
             factors, solutions, ..
@@ -47,17 +48,15 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> Vec<Plot> {
             .map(|s| (factors.clone(), s.coded.clone())),
         _ => None,
     });
-    let mut push = |file: String, title: String, stage: &'static str, svg: Res<String>| {
-        if let Ok(svg) = svg {
-            if !svg.contains("NaN") {
-                out.push(Plot {
-                    file,
-                    title,
-                    stage,
-                    svg,
-                });
-            }
-        }
+    let mut push = |file: String, title: String, stage: &'static str, svg: Res<String>| match svg {
+        Ok(svg) if !svg.contains("NaN") => out.push(Plot {
+            file,
+            title,
+            stage,
+            svg,
+        }),
+        Ok(_) => skipped.push(format!("{file}: a value was not finite")),
+        Err(e) => skipped.push(format!("{file}: {e}")),
     };
     for st in &c.stages {
         match st {
@@ -181,7 +180,7 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> Vec<Plot> {
             StageResult::Optimise { .. } => {}
         }
     }
-    out
+    (out, skipped)
 }
 
 /// "x8 — JKR surface energy (J/m2)".
@@ -297,7 +296,7 @@ fn pareto(fit: &Fit, alpha: f64) -> Res<String> {
         })
         .collect();
     if effects.is_empty() {
-        return Err("no t values".into());
+        return Err("no t values (the residual has no degrees of freedom)".into());
     }
     effects.sort_by(|a, b| b.1.total_cmp(&a.1));
     let df = fit.residual_df as f64;
