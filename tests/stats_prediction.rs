@@ -90,3 +90,28 @@ fn undefined_intervals_are_none() {
         serde_json::from_str(&serde_json::to_string(&fit).expect("json")).expect("parse");
     assert_eq!(stats::prediction_interval(&back, &[0.0], 1, 0.95), None);
 }
+
+/// At a design run, x₀ᵀ(XᵀX)⁻¹x₀ is that run's leverage, the diagonal of the hat matrix
+/// the fit reports (computed there from the QR factors, independently of (XᵀX)⁻¹);
+/// tolerance 1e-9. A rotatable central composite design with five centre points has
+/// nearly uniform precision out to about r = 1 (a slight dip, 0.200 at the centre, 0.198
+/// at r = 0.7) and then loses it fast (0.61 at the axial distance): what ranks equally
+/// desirable optima.
+#[test]
+fn leverage_is_the_hat_diagonal_and_grows_off_centre() {
+    let (x, [y, ..]) = example_11_2();
+    let model = Model::standard(Order::Quadratic, &names(&["A", "B"]));
+    let fit = stats::fit(&x, &y, &model, &FitOptions::default()).expect("fit");
+    for (run, xi) in fit.runs.iter().zip(&x) {
+        let h = stats::leverage(&fit, xi).expect("leverage");
+        assert!(
+            (h - run.leverage).abs() < 1e-9,
+            "{xi:?}: {h} vs {}",
+            run.leverage
+        );
+    }
+    let at = |r: f64| stats::leverage(&fit, &[r / 2f64.sqrt(), r / 2f64.sqrt()]).expect("h");
+    assert!((at(0.0) - at(0.7)).abs() < 0.01, "{} {}", at(0.0), at(0.7));
+    assert!(at(1.4) > 3.0 * at(0.7), "{} {}", at(0.7), at(1.4));
+    assert!(stats::leverage(&fit, &[f64::NAN, 0.0]).is_none());
+}

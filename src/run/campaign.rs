@@ -397,8 +397,19 @@ pub fn run(
                             ranges: Some(ranges.clone()),
                             ..stats::OptimizeOptions::default()
                         };
-                        let opt = stats::optimize(&goals, factors.len(), &oo)
+                        let mut opt = stats::optimize(&goals, factors.len(), &oo)
                             .map_err(|e| format!("optimise: {e}"))?;
+                        // Equally desirable solutions (a target met on a whole set of
+                        // points) are ranked by how well the primary surface predicts
+                        // there: smallest x₀ᵀ(XᵀX)⁻¹x₀ first, the point a verification is
+                        // most likely to confirm, rather than wherever a start landed.
+                        let lev = |c: &[f64]| stats::leverage(&fits[0], c).unwrap_or(f64::MAX);
+                        let tier = |d: f64| (d * 1e6).round() as i64;
+                        opt.solutions.sort_by(|a, b| {
+                            tier(b.desirability)
+                                .cmp(&tier(a.desirability))
+                                .then(lev(&a.coded).total_cmp(&lev(&b.coded)))
+                        });
                         let solutions: Vec<SolutionOut> = opt
                             .solutions
                             .iter()

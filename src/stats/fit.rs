@@ -643,18 +643,30 @@ pub fn predict(fit: &Fit, coded: &[f64]) -> f64 {
 /// residual degrees of freedom, `m` = 0, a level outside (0, 1), a point of the wrong
 /// length or not finite, or a fit without (XᵀX)⁻¹ (read back from JSON).
 pub fn prediction_interval(fit: &Fit, coded: &[f64], m: usize, level: f64) -> Option<[f64; 2]> {
+    if m == 0 || !(level > 0.0 && level < 1.0) {
+        return None;
+    }
+    let quad = leverage(fit, coded)?;
+    let mse = fit.mse?;
+    let t = t_quantile_upper((1.0 - level) / 2.0, fit.residual_df as f64)?;
+    let y = predict(fit, coded);
+    let half = t * (mse * (1.0 / m as f64 + quad)).sqrt();
+    (y.is_finite() && half.is_finite()).then_some([y - half, y + half])
+}
+
+/// x₀ᵀ(XᵀX)⁻¹x₀ at a coded point: the variance of the fitted mean there in units of the
+/// error variance (at a design run, its leverage). Small near the design's centre, large
+/// in its corners and outside it. `None` for a point of the wrong length or not finite,
+/// or a fit without (XᵀX)⁻¹ (read back from JSON).
+pub fn leverage(fit: &Fit, coded: &[f64]) -> Option<f64> {
     let p = fit.xtx_inv.len();
-    if m == 0
-        || !(level > 0.0 && level < 1.0)
-        || coded.len() != fit.model.factors.len()
+    if coded.len() != fit.model.factors.len()
         || coded.iter().any(|v| !v.is_finite())
         || p != 1 + fit.model.terms.len() + usize::from(fit.curvature)
         || fit.xtx_inv.iter().any(|r| r.len() != p)
     {
         return None;
     }
-    let mse = fit.mse?;
-    let t = t_quantile_upper((1.0 - level) / 2.0, fit.residual_df as f64)?;
     let mut x0: Vec<f64> = std::iter::once(1.0)
         .chain(fit.model.terms.iter().map(|t| t.eval(coded)))
         .collect();
@@ -662,9 +674,7 @@ pub fn prediction_interval(fit: &Fit, coded: &[f64], m: usize, level: f64) -> Op
     let quad: f64 = (0..p)
         .map(|i| x0[i] * (0..p).map(|j| fit.xtx_inv[i][j] * x0[j]).sum::<f64>())
         .sum();
-    let y = predict(fit, coded);
-    let half = t * (mse * (1.0 / m as f64 + quad.max(0.0))).sqrt();
-    (y.is_finite() && half.is_finite()).then_some([y - half, y + half])
+    quad.is_finite().then_some(quad.max(0.0))
 }
 
 fn binom(n: u32, k: u32) -> f64 {

@@ -13,8 +13,8 @@ mod optimize;
 mod reduce;
 
 pub use fit::{
-    fit, fit_design, predict, prediction_interval, to_natural_equation, AnovaRow, Coefficient,
-    Curvature, Fit, FitOptions, FitSummary, NaturalTerm, RunDiagnostics,
+    fit, fit_design, leverage, predict, prediction_interval, to_natural_equation, AnovaRow,
+    Coefficient, Curvature, Fit, FitOptions, FitSummary, NaturalTerm, RunDiagnostics,
 };
 pub use model::{Model, Order, Term};
 pub use optimize::{
