@@ -10,8 +10,9 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
-/// Bumped whenever the engine's results change for the same inputs.
-pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r1");
+/// Bumped whenever the engine's results change for the same inputs (r2: per-sphere Verlet
+/// skins change the summation order).
+pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r2");
 
 /// What a finished run left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
