@@ -6,6 +6,7 @@ pub mod check;
 pub mod csv;
 pub mod design;
 pub mod fit;
+pub mod fmt;
 pub mod plan;
 pub mod run;
 pub mod sim;
@@ -48,6 +49,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Generate an experimental design (Plackett–Burman, Box–Behnken, CCD, factorial, Latin hypercube)
     Design(design::Args),
+    /// Rewrite specs in the canonical layout (`--check`: only list the files that would change)
+    Fmt(fmt::Args),
     /// Fit a response-surface model to a CSV of runs: ANOVA, fit statistics, coefficients, diagnostics
     Fit(fit::Args),
 }
@@ -62,5 +65,6 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Design(a) => design::run(a),
         Command::Fit(a) => fit::run(a),
+        Command::Fmt(a) => fmt::run(a),
     }
 }

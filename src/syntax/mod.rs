@@ -2,6 +2,7 @@
 //! resumes at the next item that starts a line, so one typo does not hide the rest.
 
 pub mod ast;
+pub mod format;
 
 use crate::diagnostics::{did_you_mean, Code, Diagnostic, Diagnostics};
 use crate::span::Span;
