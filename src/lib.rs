@@ -10,6 +10,7 @@ pub mod cli;
 pub mod dem;
 pub mod diagnostics;
 pub mod doe;
+pub mod lsp;
 pub mod plan;
 pub mod report;
 pub mod rng;

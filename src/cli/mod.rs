@@ -7,6 +7,7 @@ pub mod csv;
 pub mod design;
 pub mod fit;
 pub mod fmt;
+pub mod lsp;
 pub mod plan;
 pub mod run;
 pub mod sim;
@@ -51,6 +52,8 @@ pub enum Command {
     Design(design::Args),
     /// Rewrite specs in the canonical layout (`--check`: only list the files that would change)
     Fmt(fmt::Args),
+    /// Serve the language server protocol on stdin/stdout, for editors
+    Lsp(lsp::Args),
     /// Fit a response-surface model to a CSV of runs: ANOVA, fit statistics, coefficients, diagnostics
     Fit(fit::Args),
 }
@@ -66,5 +69,6 @@ pub fn main() -> ExitCode {
         Command::Design(a) => design::run(a),
         Command::Fit(a) => fit::run(a),
         Command::Fmt(a) => fmt::run(a),
+        Command::Lsp(a) => lsp::run(a),
     }
 }
