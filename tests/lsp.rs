@@ -103,6 +103,18 @@ impl Client {
         })
     }
 
+    /// The server's exit code, waiting at most [`TIMEOUT`].
+    fn exit_code(&mut self) -> Option<i32> {
+        let deadline = Instant::now() + TIMEOUT;
+        loop {
+            if let Some(st) = self.child.try_wait().expect("wait") {
+                return st.code();
+            }
+            assert!(Instant::now() < deadline, "the server did not exit");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     fn diagnostics(&self, uri: &str, version: i64) -> Vec<Value> {
         let v = self.wait_for("publishDiagnostics", |v| {
             v["method"] == "textDocument/publishDiagnostics"
@@ -216,6 +228,28 @@ fn an_editor_session_over_stdio() {
     change(&mut c, 5, &good);
     assert_eq!(c.diagnostics(&uri, 5), Vec::<Value>::new());
 
+    // Typing without pause (an edit every 100 ms): diagnostics still come within a second.
+    let t = Instant::now();
+    let mut version = 6;
+    let first = loop {
+        change(&mut c, version, &bad);
+        version += 1;
+        if let Ok(v) = c.from_server.recv_timeout(Duration::from_millis(100)) {
+            break v;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(2),
+            "no diagnostics while typing"
+        );
+    };
+    assert_eq!(
+        first["method"], "textDocument/publishDiagnostics",
+        "{first}"
+    );
+    assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
+    change(&mut c, version, &good);
+    assert_eq!(c.diagnostics(&uri, version), Vec::<Value>::new());
+
     // Hover: a parameter's label, range and uses; a quantity in SI; a keyword.
     let h = c.request("textDocument/hover", at(&uri, pos(&good, "x1 ", 1)));
     let text = h["result"]["contents"]["value"]
@@ -317,13 +351,14 @@ fn an_editor_session_over_stdio() {
     assert_eq!(s["result"], Value::Null, "{s}");
     assert!(s.get("error").is_none(), "{s}");
     c.notify("exit", Value::Null);
-    let deadline = Instant::now() + TIMEOUT;
-    let status = loop {
-        if let Some(st) = c.child.try_wait().expect("wait") {
-            break st;
-        }
-        assert!(Instant::now() < deadline, "the server did not exit");
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    assert_eq!(status.code(), Some(0));
+    assert_eq!(c.exit_code(), Some(0));
+}
+
+#[test]
+fn exit_without_shutdown_exits_with_1() {
+    let mut c = Client::start();
+    c.request("initialize", json!({"processId": null, "capabilities": {}}));
+    c.notify("initialized", json!({}));
+    c.notify("exit", Value::Null);
+    assert_eq!(c.exit_code(), Some(1));
 }

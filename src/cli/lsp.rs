@@ -11,7 +11,9 @@ pub struct Args {
 
 pub fn run(_args: &Args) -> ExitCode {
     match crate::lsp::serve_stdio() {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(true) => ExitCode::SUCCESS,
+        // `exit` without `shutdown`: the protocol asks for 1.
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             eprintln!("error: calib lsp: {e}");
             ExitCode::from(2)

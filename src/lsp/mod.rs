@@ -4,7 +4,8 @@
 //! - Diagnostics come from the very same [`check::check`] that `calib check` runs, with the
 //!   spec's files (meshes, CSVs) resolved beside the document's path; columns are UTF-16
 //!   code units, as the protocol asks. A document is checked when opened, and after an
-//!   edit once [`DEBOUNCE`] has passed without another edit to it. Nothing is simulated.
+//!   edit once [`DEBOUNCE`] has passed without another edit to it, or [`MAX_DELAY`] after
+//!   its first unchecked edit while edits keep coming. Nothing is simulated.
 //! - Hover, completion, go to definition, references, document symbols (see [`index`]) and
 //!   formatting (the `calib fmt` formatter).
 //! - A message that is not JSON-RPC is logged to stderr and skipped; a handler that panics
@@ -28,9 +29,13 @@ use std::time::{Duration, Instant};
 
 /// Quiet time after an edit before the document is checked again.
 pub const DEBOUNCE: Duration = Duration::from_millis(200);
+/// While edits keep coming, the longest a document waits for a check after its first
+/// unchecked edit.
+pub const MAX_DELAY: Duration = Duration::from_millis(600);
 
-/// Serve on stdin/stdout until `exit`. Ok after `shutdown` then `exit`.
-pub fn serve_stdio() -> Result<(), String> {
+/// Serve on stdin/stdout until `exit`: `Ok(true)` after `shutdown` then `exit`, `Ok(false)`
+/// when `exit` came without `shutdown` (the protocol then asks for exit code 1).
+pub fn serve_stdio() -> Result<bool, String> {
     let (connection, writer) = stdio();
     let result = serve(&connection);
     drop(connection);
@@ -105,6 +110,8 @@ struct Doc {
     path: Option<PathBuf>,
     /// When to check it next.
     due: Option<Instant>,
+    /// The first edit not yet checked.
+    dirty_since: Option<Instant>,
 }
 
 #[derive(Default)]
@@ -113,7 +120,7 @@ struct Server {
     shutdown: bool,
 }
 
-fn serve(conn: &Connection) -> Result<(), String> {
+fn serve(conn: &Connection) -> Result<bool, String> {
     let caps = serde_json::to_value(capabilities()).map_err(|e| e.to_string())?;
     let init = serde_json::json!({
         "capabilities": caps,
@@ -159,11 +166,7 @@ fn serve(conn: &Connection) -> Result<(), String> {
                 send(conn, resp.into());
             }
             Message::Notification(n) if n.method == "exit" => {
-                return if server.shutdown {
-                    Ok(())
-                } else {
-                    Err("`exit` before `shutdown`".into())
-                };
+                return Ok(server.shutdown);
             }
             Message::Notification(n) => {
                 let method = n.method.clone();
@@ -300,6 +303,7 @@ impl Server {
             let published = guarded(|| self.publish(conn, &uri));
             if let Some(d) = self.docs.get_mut(&uri) {
                 d.due = None;
+                d.dirty_since = None;
             }
             if let Err(m) = published {
                 eprintln!("calib lsp: checking {uri}: {m}");
@@ -332,6 +336,7 @@ impl Server {
                         version: Some(p.text_document.version),
                         path: uri_path(&uri),
                         due: None,
+                        dirty_since: None,
                     },
                 );
                 self.publish(conn, &uri);
@@ -348,7 +353,9 @@ impl Server {
                     doc.text = change.text;
                 }
                 doc.version = Some(p.text_document.version);
-                doc.due = Some(Instant::now() + DEBOUNCE);
+                let now = Instant::now();
+                let first = *doc.dirty_since.get_or_insert(now);
+                doc.due = Some((now + DEBOUNCE).min(first + MAX_DELAY));
             }
             "textDocument/didClose" => {
                 let Ok(p) = params::<lt::DidCloseTextDocumentParams>(n.params) else {
