@@ -6,20 +6,10 @@
 //! - comments survive: every comment line of the input appears in the output.
 
 use calib::check::{check, Files};
+use calib::cli::check::DiskFiles;
 use calib::syntax::format::{format, FormatError};
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
-
-struct Dir(PathBuf);
-
-impl Files for Dir {
-    fn exists(&self, path: &str) -> bool {
-        self.0.join(path).is_file()
-    }
-    fn read(&self, path: &str) -> Option<String> {
-        std::fs::read_to_string(self.0.join(path)).ok()
-    }
-}
 
 fn specs_in(dir: &str) -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
@@ -86,7 +76,7 @@ fn bundled_specs_format_to_the_same_spec() {
     for dir in ["specs", "examples"] {
         for path in specs_in(dir) {
             let source = std::fs::read_to_string(&path).expect("readable");
-            let files = Dir(path.parent().expect("in a folder").to_path_buf());
+            let files = DiskFiles::beside(&path);
             let name = path.display().to_string();
             assert_formats(&name, &source, &files);
             let (spec, _) = check(&source, &files);
@@ -100,7 +90,7 @@ fn ui_cases_that_parse_format_to_the_same_diagnostics() {
     let (mut formatted, mut refused) = (0, 0);
     for path in specs_in("tests/ui") {
         let source = std::fs::read_to_string(&path).expect("readable");
-        let files = Dir(path.parent().expect("in a folder").to_path_buf());
+        let files = DiskFiles::beside(&path);
         match format(&source) {
             Err(FormatError::Syntax(d)) => {
                 assert!(d.has_errors());
@@ -150,7 +140,7 @@ proptest! {
             let at = boundaries[at.index(boundaries.len())];
             s.insert_str(at, INSERTS[ins]);
         }
-        let files = Dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("specs"));
+        let files = DiskFiles::beside(&Path::new(env!("CARGO_MANIFEST_DIR")).join("specs/x.calib"));
         match format(&s) {
             Err(FormatError::Syntax(_)) => {}
             Err(e) => panic!("{e}"),

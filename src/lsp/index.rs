@@ -375,8 +375,16 @@ pub fn completion_context(text: &str, offset: usize) -> Context {
     let before = text.get(..offset).unwrap_or("");
     let word_start =
         before.trim_end_matches(|c: char| c.is_ascii_alphanumeric() || c == '_' || c == '/');
+    // A unit follows a number, with or without a space (`2 mm`, `2mm`).
     let prev = word_start.trim_end_matches([' ', '\t']);
-    if prev.ends_with(|c: char| c.is_ascii_digit()) && prev.len() < word_start.len() {
+    let number = &prev[prev
+        .trim_end_matches(|c: char| c.is_ascii_alphanumeric() || matches!(c, '.' | '-' | '+' | '_'))
+        .len()..];
+    let glued = before[word_start.len()..].starts_with(|c: char| c.is_ascii_digit());
+    if glued
+        || number.starts_with(|c: char| c.is_ascii_digit() || c == '-')
+            && number.parse::<f64>().is_ok()
+    {
         return Context::Unit;
     }
     let line_start = word_start.rfind('\n').map_or(0, |i| i + 1);
