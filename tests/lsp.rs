@@ -362,3 +362,44 @@ fn exit_without_shutdown_exits_with_1() {
     c.notify("exit", Value::Null);
     assert_eq!(c.exit_code(), Some(1));
 }
+
+/// Files a spec names resolve beside the document, and the diagnostics are the CLI's: a UI
+/// case that reads a CSV (`tests/ui/files/bad_column.csv`) is reported exactly as
+/// `calib check` reports it, on the same lines.
+#[test]
+fn diagnostics_are_the_checks_with_files_beside_the_document() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ui/measure_csv_bad_column.calib");
+    let text = std::fs::read_to_string(&path).expect("the UI case");
+    let (_, expected) = calib::check::check(&text, &calib::cli::check::DiskFiles::beside(&path));
+    let expected = expected.into_sorted();
+    assert!(
+        expected.iter().any(|d| d.message.contains("fill_mas")),
+        "the check read the CSV"
+    );
+    let uri = file_uri(&path);
+    let mut c = Client::start();
+    c.request("initialize", json!({"processId": null, "capabilities": {}}));
+    c.notify("initialized", json!({}));
+    c.notify(
+        "textDocument/didOpen",
+        json!({"textDocument": {"uri": uri, "languageId": "calib", "version": 1, "text": text}}),
+    );
+    let got = c.diagnostics(&uri, 1);
+    assert_eq!(got.len(), expected.len(), "{got:?}");
+    let lines = calib::span::LineIndex::new(&text);
+    for (g, e) in got.iter().zip(&expected) {
+        assert_eq!(g["code"], e.code.as_str());
+        assert!(
+            g["message"].as_str().unwrap_or("").starts_with(&e.message),
+            "{g}"
+        );
+        let p = lines.position(e.span().start);
+        assert_eq!(
+            g["range"]["start"],
+            json!({"line": p.line - 1, "character": p.utf16_column})
+        );
+    }
+    c.request("shutdown", Value::Null);
+    c.notify("exit", Value::Null);
+    assert_eq!(c.exit_code(), Some(0));
+}
