@@ -45,6 +45,18 @@ pub struct RunRequestRecord {
     pub fidelity: String,
 }
 
+impl From<&RunRequestRecord> for RunRequest {
+    fn from(r: &RunRequestRecord) -> Self {
+        RunRequest {
+            test: r.test.clone(),
+            conditions: r.conditions.clone(),
+            point: r.point.iter().cloned().collect(),
+            seed: r.seed,
+            fidelity: r.fidelity.clone(),
+        }
+    }
+}
+
 impl From<&RunRequest> for RunRequestRecord {
     fn from(r: &RunRequest) -> Self {
         RunRequestRecord {
@@ -75,6 +87,9 @@ pub enum Outcome {
 pub trait Store: Sync {
     fn get(&self, hash: &str) -> Option<RunRecord>;
     fn put(&self, record: &RunRecord) -> Result<(), String>;
+    /// Drop a record (one about to be computed again, so that its stale version cannot be
+    /// mistaken for the new one).
+    fn forget(&self, hash: &str) -> Result<(), String>;
 }
 
 /// Records in a folder (default `.calib/` beside the spec).
@@ -96,11 +111,30 @@ impl Store for DirStore {
             .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
         let text = serde_json::to_string_pretty(record).map_err(|e| e.to_string())?;
         let path = dir.join(format!("{}.json", record.hash));
-        let tmp = dir.join(format!(".{}.{}.tmp", record.hash, std::process::id()));
-        std::fs::write(&tmp, text).map_err(|e| format!("cannot write {}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, &path)
-            .map_err(|e| format!("cannot move {} into place: {e}", path.display()))
+        write_atomic(&path, text.as_bytes())
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))
     }
+    fn forget(&self, hash: &str) -> Result<(), String> {
+        let path = self.root.join("runs").join(format!("{hash}.json"));
+        match std::fs::remove_file(&path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                Err(format!("cannot remove {}: {e}", path.display()))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Write a file through a temporary file beside it and a rename, so a reader (or a kill)
+/// never sees half of it. The temporary name carries the process id: two processes (two
+/// cluster tasks) writing the same file do not share a temporary.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path
+        .file_name()
+        .map_or("file".into(), |n| n.to_string_lossy().to_string());
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
 }
 
 /// An in-memory store (tests).
@@ -116,6 +150,10 @@ impl Store for MemoryStore {
             .lock()
             .map_err(|e| e.to_string())?
             .insert(record.hash.clone(), record.clone());
+        Ok(())
+    }
+    fn forget(&self, hash: &str) -> Result<(), String> {
+        self.0.lock().map_err(|e| e.to_string())?.shift_remove(hash);
         Ok(())
     }
 }
@@ -178,4 +216,44 @@ pub fn run_hash(spec: &Spec, req: &RunRequest, extra: &str) -> String {
     let bytes = serde_json::to_vec(&id).unwrap_or_default();
     let digest = Sha256::digest(&bytes);
     digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A record read back from a DirStore holds the very floats that were written: a
+    /// resumed campaign (or one whose runs were computed by cluster tasks) reports the same
+    /// digits as one that computed its runs in memory. Reference: 0.9391069473213379 is a
+    /// value that serde_json's default (not correctly rounded) parser reads back one ulp off.
+    #[test]
+    fn dir_store_round_trips_floats_exactly() {
+        let root = std::env::temp_dir().join(format!("calib-store-rt-{}", std::process::id()));
+        let store = DirStore { root: root.clone() };
+        let values = [0.9391069473213379, 1.0 / 3.0, 2.0f64.sqrt() * 1e-7, 5e-324];
+        let rec = RunRecord {
+            hash: "h".into(),
+            request: RunRequestRecord {
+                test: "t".into(),
+                conditions: vec![],
+                point: vec![("x".into(), 0.1 + 0.2)],
+                seed: u64::MAX,
+                fidelity: "full".into(),
+            },
+            outcome: Outcome::Ok {
+                responses: values.iter().map(|v| ("y".to_string(), *v)).collect(),
+                particles: 1,
+                steps: 1,
+                simulated_s: 0.7,
+            },
+            wall_s: 1.0,
+            engine: ENGINE_VERSION.into(),
+        };
+        store.put(&rec).expect("put");
+        let back = store.get("h").expect("get");
+        assert_eq!(back, rec, "bit-exact round trip");
+        store.forget("h").expect("forget");
+        assert!(store.get("h").is_none());
+        let _ = std::fs::remove_dir_all(root);
+    }
 }
