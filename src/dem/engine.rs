@@ -72,6 +72,35 @@ pub fn simulate(scene: &Scene, opts: &RunOptions) -> Result<SimResult, SimError>
     sim.run()
 }
 
+/// [`simulate`], publishing the simulated time on `clock` as it goes (for progress bars;
+/// the results are the same as without it).
+pub fn simulate_watched(
+    scene: &Scene,
+    opts: &RunOptions,
+    clock: &Clock,
+) -> Result<SimResult, SimError> {
+    let mut sim = Simulation::new(scene, opts)?;
+    sim.clock = Some(clock.clone());
+    sim.run()
+}
+
+/// The simulated time of a running simulation, readable from another thread. The engine
+/// writes it about every millisecond of simulated time: one relaxed atomic store, which
+/// nothing in the step reads back.
+#[derive(Clone, Debug, Default)]
+pub struct Clock(Arc<std::sync::atomic::AtomicU64>);
+
+impl Clock {
+    /// Seconds simulated so far.
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(std::sync::atomic::Ordering::Relaxed))
+    }
+    fn set(&self, t: f64) {
+        self.0
+            .store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// Public view of one rigid body (for tests and responses).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BodyState {
@@ -232,6 +261,7 @@ pub struct Simulation {
     threads: usize,
     pool: Arc<rayon::ThreadPool>,
     snapshot_every: Option<f64>,
+    clock: Option<Clock>,
 }
 
 fn bad(msg: impl Into<String>) -> SimError {
@@ -529,6 +559,7 @@ impl Simulation {
             threads: opts.threads,
             pool: Arc::new(pool),
             snapshot_every: opts.snapshot_every,
+            clock: None,
         };
         for (k, pp) in scene.particles.iter().enumerate() {
             if pp.template >= sim.props.len() {
@@ -777,6 +808,11 @@ impl Simulation {
                     if self.time + 0.5 * self.p.dt >= t {
                         snapshots.push(self.snapshot());
                         next_snap = Some(t + every);
+                    }
+                }
+                if self.steps % check == 0 {
+                    if let Some(c) = &self.clock {
+                        c.set(self.time);
                     }
                 }
                 if let Some(s) = settle {

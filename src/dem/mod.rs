@@ -13,7 +13,9 @@ pub mod shape;
 pub mod snapshot;
 pub mod vtk;
 
-pub use engine::{simulate, BodyState, SimError, SimResult, Simulation, Stats};
+pub use engine::{
+    simulate, simulate_watched, BodyState, Clock, SimError, SimResult, Simulation, Stats,
+};
 pub use scene::{
     ContactModel, Factory, FactoryItem, Interaction, Material, PlacedParticle, Region, Rolling,
     RunControl, RunOptions, Scene, Settle, Shape, Template, Timestep, WallSpec,

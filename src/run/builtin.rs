@@ -426,6 +426,17 @@ pub fn run(
     meshes: &Meshes,
     threads: usize,
 ) -> Result<RunOutput, RunError> {
+    run_watched(spec, req, meshes, threads, &dem::Clock::default())
+}
+
+/// [`run`], publishing the simulated time on `clock` (progress bars).
+pub fn run_watched(
+    spec: &Spec,
+    req: &RunRequest,
+    meshes: &Meshes,
+    threads: usize,
+    clock: &dem::Clock,
+) -> Result<RunOutput, RunError> {
     let scene = scene(spec, req, meshes)?;
     let test = &spec.tests[&req.test];
     // Discharge rates need snapshots inside their windows.
@@ -442,7 +453,7 @@ pub fn run(
         seed: req.seed,
         snapshot_every: every,
     };
-    let result = dem::simulate(&scene, &opts)?;
+    let result = dem::simulate_watched(&scene, &opts, clock)?;
     let snap = &result.snapshot;
     let mut responses = IndexMap::new();
     let mut uncertainties = IndexMap::new();
