@@ -14,6 +14,7 @@ impl Checker<'_> {
             name: String::new(),
             seed: 0,
             fidelity: "full".into(),
+            retries: 0,
         };
         let mut first: Option<Span> = None;
         let fid_names: Vec<String> = file
@@ -40,7 +41,7 @@ impl Checker<'_> {
             }
             first = Some(*span);
             study.name = name.value.clone();
-            let props = self.props(block, &["seed", "fidelity"], "study");
+            let props = self.props(block, &["seed", "fidelity", "retries"], "study");
             if let Some(p) = props.get("seed") {
                 if let Some(s) = self.literal(&p.value, Dim::NONE, "seed") {
                     if s.fract() == 0.0 && (0.0..=9.007e15).contains(&s) {
@@ -54,6 +55,23 @@ impl Checker<'_> {
                             )
                             .label("not a valid seed")
                             .help("use a whole number such as `2023`"),
+                        );
+                    }
+                }
+            }
+            if let Some(p) = props.get("retries") {
+                if let Some(n) = self.literal(&p.value, Dim::NONE, "retries") {
+                    if n.fract() == 0.0 && (0.0..=MAX_RETRIES as f64).contains(&n) {
+                        study.retries = n as u32;
+                    } else {
+                        self.err(
+                            Diagnostic::new(
+                                Code::OutOfBounds,
+                                p.value.span,
+                                format!("retries must be a whole number from 0 to {MAX_RETRIES}"),
+                            )
+                            .label("not a valid retry count")
+                            .help("write `retries 1` to run a failed simulation once more with another seed"),
                         );
                     }
                 }

@@ -30,7 +30,13 @@ pub struct Study {
     pub seed: u64,
     /// The default fidelity preset (a key of [`Spec::fidelities`]).
     pub fidelity: String,
+    /// How many times a failed or unstable run is run again, each time with another seed
+    /// derived from its own (0: a failed run stops the stage).
+    pub retries: u32,
 }
+
+/// The largest `retries` a study may ask for.
+pub const MAX_RETRIES: u32 = 3;
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Fidelity {
