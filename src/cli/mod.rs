@@ -7,8 +7,10 @@ pub mod csv;
 pub mod design;
 pub mod fit;
 pub mod plan;
+pub mod progress;
 pub mod run;
 pub mod sim;
+pub mod worker;
 
 use clap::{Parser, Subcommand};
 
@@ -50,6 +52,9 @@ pub enum Command {
     Design(design::Args),
     /// Fit a response-surface model to a CSV of runs: ANOVA, fit statistics, coefficients, diagnostics
     Fit(fit::Args),
+    /// One run of a job list into a store: the task of a cluster job array
+    #[command(hide = true)]
+    Worker(worker::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -62,5 +67,6 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Design(a) => design::run(a),
         Command::Fit(a) => fit::run(a),
+        Command::Worker(a) => worker::run(a),
     }
 }

@@ -1,11 +1,14 @@
 //! `calib run FILE`: the whole campaign, cached in the store, reports in `--out`.
 
 use super::check::DiskFiles;
+use super::progress::Progress;
 use super::sim::write_atomic;
 use crate::check::{self, BodyShape, Spec};
 use crate::diagnostics::render;
 use crate::report::{self, Provenance};
-use crate::run::campaign::{self, Event, Options};
+use crate::run::campaign::{self, Options};
+use crate::run::execute::{Executor, LocalPool};
+use crate::run::slurm::Slurm;
 use crate::run::store::{DirStore, ENGINE_VERSION};
 use sha2::{Digest, Sha256};
 use std::io::IsTerminal;
@@ -31,6 +34,30 @@ pub struct Args {
     /// No progress on stderr
     #[arg(long, short)]
     pub quiet: bool,
+    /// Where the simulations run: this machine, or a SLURM cluster (one job array per
+    /// stage; the store must be on a filesystem the nodes share)
+    #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
+    pub executor: ExecutorKind,
+    /// SLURM partition (default: the cluster's)
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// SLURM time limit per run, e.g. 30:00 or 1-00:00:00 (default: the partition's)
+    #[arg(long)]
+    pub time: Option<String>,
+    /// SLURM CPUs per run; each simulation runs on that many threads
+    #[arg(long, default_value_t = 1)]
+    pub cpus_per_task: usize,
+    /// SLURM: at most this many runs of a stage at once (default: no limit)
+    #[arg(long)]
+    pub max_parallel: Option<usize>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExecutorKind {
+    /// Threads on this machine (`--jobs`)
+    Local,
+    /// A SLURM job array per stage
+    Slurm,
 }
 
 /// Read and check a spec; diagnostics to stderr. Exit code 1 (errors) or 2 (I/O) on failure.
@@ -70,6 +97,27 @@ pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Mesh
         }
     }
     Ok(meshes)
+}
+
+/// The SLURM executor of the command line: absolute paths, as the nodes will see them.
+fn slurm(args: &Args, store: &Path) -> Result<Slurm, String> {
+    let abs = |p: &Path| {
+        std::path::absolute(p).map_err(|e| format!("cannot resolve {}: {e}", p.display()))
+    };
+    if args.cpus_per_task == 0 || args.max_parallel == Some(0) {
+        return Err("--cpus-per-task and --max-parallel must be at least 1".into());
+    }
+    Ok(Slurm {
+        spec_file: abs(&args.file)?,
+        store_root: abs(store)?,
+        calib: std::env::current_exe()
+            .map_err(|e| format!("cannot find the calib binary for the tasks: {e}"))?,
+        partition: args.partition.clone(),
+        time: args.time.clone(),
+        cpus_per_task: args.cpus_per_task,
+        max_parallel: args.max_parallel,
+        max_poll: std::time::Duration::from_secs(30),
+    })
 }
 
 fn git_commit(dir: &Path) -> Option<String> {
@@ -124,47 +172,40 @@ pub fn run(args: &Args) -> ExitCode {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let quiet = args.quiet;
-    let progress = move |e: Event| {
-        if quiet {
-            return;
-        }
-        match e {
-            Event::StageStarted {
-                stage,
-                runs,
-                cached,
-            } => eprintln!("{stage}: {runs} runs ({cached} from the store)"),
-            Event::RunFinished {
-                stage,
-                done,
-                total,
-                wall_s,
-                failed,
-            } => {
-                eprintln!(
-                    "  {stage} {done}/{total}{} ({wall_s:.1} s)",
-                    if failed { " failed" } else { "" }
-                )
+    let bars = Progress::new(quiet);
+    let progress = |e| bars.event(e);
+    let opts = Options {
+        fidelity: fidelity.clone(),
+        jobs,
+    };
+    let slurm_only = args.partition.is_some()
+        || args.time.is_some()
+        || args.max_parallel.is_some()
+        || args.cpus_per_task != 1;
+    if args.executor == ExecutorKind::Local && slurm_only {
+        eprintln!(
+            "error: --partition, --time, --cpus-per-task and --max-parallel need --executor slurm"
+        );
+        return ExitCode::from(2);
+    }
+    let executor: Box<dyn Executor> = match args.executor {
+        ExecutorKind::Local => Box::new(LocalPool { workers: jobs }),
+        ExecutorKind::Slurm => match slurm(args, &store.root) {
+            Ok(s) => Box::new(s),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
             }
-            Event::StageFinished { .. } => {}
-        }
-    };
-    let campaign = match campaign::run(
-        &spec,
-        &Options {
-            fidelity: fidelity.clone(),
-            jobs,
         },
-        &store,
-        &meshes,
-        &progress,
-    ) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(1);
-        }
     };
+    let campaign =
+        match campaign::run_on(&spec, &opts, &store, &meshes, executor.as_ref(), &progress) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(1);
+            }
+        };
     let provenance = Provenance {
         calib_version: env!("CARGO_PKG_VERSION").into(),
         engine_version: ENGINE_VERSION.into(),
@@ -204,12 +245,10 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(2);
         }
     }
-    if !quiet {
-        eprintln!(
-            "reports in {}/ (report.json, report.md, runs.csv)",
-            out.display()
-        );
-    }
+    bars.println(&format!(
+        "reports in {}/ (report.json, report.md, runs.csv)",
+        out.display()
+    ));
     match &campaign.stopped {
         Some(why) => {
             eprintln!("error: the campaign stopped early: {why}");

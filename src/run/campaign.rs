@@ -5,9 +5,9 @@
 
 use super::builtin::Meshes;
 pub use super::execute::Event;
-use super::execute::{self, Job};
-use super::store::{run_hash, Outcome, Store, ENGINE_VERSION};
-use crate::check::{Backend, GoalKind, Spec, Stage};
+use super::execute::{self, Executor, Job, LocalPool};
+use super::store::{Outcome, Store, ENGINE_VERSION};
+use crate::check::{GoalKind, Spec, Stage};
 use crate::doe::Range;
 use crate::plan::{self, Objective, Point};
 use crate::stats::{self, Fit, FitOptions, Model, Order};
@@ -18,7 +18,7 @@ use serde::Serialize;
 #[derive(Clone, Debug)]
 pub struct Options {
     pub fidelity: String,
-    /// Simulations run at once (each on one thread).
+    /// Simulations run at once (each on one thread) by [`run`]'s local pool.
     pub jobs: usize,
 }
 
@@ -144,6 +144,7 @@ struct Ctx<'a> {
     spec: &'a Spec,
     store: &'a dyn Store,
     meshes: &'a Meshes,
+    executor: &'a dyn Executor,
     opts: &'a Options,
     progress: &'a (dyn Fn(Event) + Sync),
     /// Replicates seen per design point, for seeds.
@@ -151,12 +152,26 @@ struct Ctx<'a> {
     rows: Vec<RunRow>,
 }
 
-/// Run the spec's design sequence.
+/// Run the spec's design sequence on this machine, `opts.jobs` simulations at once.
 pub fn run(
     spec: &Spec,
     opts: &Options,
     store: &dyn Store,
     meshes: &Meshes,
+    progress: &(dyn Fn(Event) + Sync),
+) -> Result<Campaign, String> {
+    let pool = LocalPool { workers: opts.jobs };
+    run_on(spec, opts, store, meshes, &pool, progress)
+}
+
+/// Run the spec's design sequence, each stage's missing runs computed by `executor`.
+/// The report does not depend on the executor.
+pub fn run_on(
+    spec: &Spec,
+    opts: &Options,
+    store: &dyn Store,
+    meshes: &Meshes,
+    executor: &dyn Executor,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Campaign, String> {
     let objectives = plan::objectives(spec);
@@ -167,6 +182,7 @@ pub fn run(
         spec,
         store,
         meshes,
+        executor,
         opts,
         progress,
         seen: IndexMap::new(),
@@ -561,23 +577,11 @@ impl Ctx<'_> {
                     .find(|r| r.test == o.test && r.conditions == o.conditions)
                     .cloned()
                     .ok_or("no request for an objective")?;
-                let recorded =
-                    matches!(self.spec.tests[&req.test].backend, Backend::Recorded { .. });
-                let extra = if recorded {
-                    format!("{stage}#{rep}")
-                } else {
-                    String::new()
-                };
-                let hash = run_hash(self.spec, &req, &extra);
-                let j = match jobs.iter().position(|j| j.hash == hash) {
+                let job = Job::new(self.spec, req, stage, rep);
+                let j = match jobs.iter().position(|j| j.hash == job.hash) {
                     Some(j) => j,
                     None => {
-                        jobs.push(Job {
-                            req,
-                            hash,
-                            stage: stage.to_string(),
-                            occurrence: rep,
-                        });
+                        jobs.push(job);
                         jobs.len() - 1
                     }
                 };
@@ -589,7 +593,7 @@ impl Ctx<'_> {
             self.spec,
             self.store,
             self.meshes,
-            self.opts.jobs,
+            self.executor,
             stage,
             &jobs,
             self.progress,
@@ -598,8 +602,18 @@ impl Ctx<'_> {
         for (pi, idx) in index.iter().enumerate() {
             for (&j, o) in idx.iter().zip(objectives) {
                 let (rec, cached) = (&records[j].record, records[j].cached);
+                let retried = &records[j].retried;
+                let earlier = if retried.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " (after {} failed attempt(s): {})",
+                        retried.len(),
+                        retried.join("; ")
+                    )
+                };
                 if let Outcome::Failed { reason } = &rec.outcome {
-                    failures.push(format!("run {} ({}): {reason}", pi + 1, o.label()));
+                    failures.push(format!("run {} ({}): {reason}{earlier}", pi + 1, o.label()));
                 }
                 let value = rec.response(&o.response).map(|v| v / o.si_per_unit);
                 if !self
@@ -616,9 +630,10 @@ impl Ctx<'_> {
                         conditions: rec.request.conditions.clone(),
                         factors: named(&points[pi].factors, &points[pi].natural),
                         responses: std::iter::once((o.response.clone(), value)).collect(),
-                        status: match &rec.outcome {
-                            Outcome::Ok { .. } => "ok".into(),
-                            Outcome::Failed { reason } => format!("failed: {reason}"),
+                        status: match (&rec.outcome, retried.first()) {
+                            (Outcome::Ok { .. }, None) => "ok".into(),
+                            (Outcome::Ok { .. }, Some(first)) => format!("retried: {first}"),
+                            (Outcome::Failed { reason }, _) => format!("failed: {reason}{earlier}"),
                         },
                         cached,
                         wall_s: rec.wall_s,

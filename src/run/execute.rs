@@ -1,12 +1,15 @@
 //! Executing run requests through the store: a finished run is taken from the store, the
-//! rest are computed in parallel on their tests' backends and stored as they finish. The
-//! campaign, `calib compare` and the other commands that need simulations all go through
+//! rest are handed to an [`Executor`] (the local thread pool, or a cluster scheduler such as
+//! [`super::slurm::Slurm`]) which gets each computed and its record into the store. A failed
+//! run is retried with a derived seed when the study allows it. The campaign,
+//! `calib compare` and the other commands that need simulations all go through
 //! [`through_store`], so no run is ever computed twice.
 
 use super::builtin::{self, Meshes};
-use super::store::{Outcome, RunRecord, Store, ENGINE_VERSION};
+use super::store::{run_hash, Outcome, RunRecord, Store, ENGINE_VERSION};
 use super::{external, recorded, RunRequest};
 use crate::check::{Backend, Spec};
+use crate::dem::Clock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -22,11 +25,54 @@ pub struct Job {
     pub occurrence: usize,
 }
 
+impl Job {
+    /// The job of `req`, asked by `stage` as the `occurrence`-th replicate of its point
+    /// there. A recorded backend's result also depends on its table's stage and row, so
+    /// those enter its identity; a simulation's depends on the request alone.
+    pub fn new(spec: &Spec, req: RunRequest, stage: &str, occurrence: usize) -> Job {
+        let recorded = matches!(
+            spec.tests.get(&req.test).map(|t| &t.backend),
+            Some(Backend::Recorded { .. })
+        );
+        let extra = if recorded {
+            format!("{stage}#{occurrence}")
+        } else {
+            String::new()
+        };
+        Job {
+            hash: run_hash(spec, &req, &extra),
+            req,
+            stage: stage.to_string(),
+            occurrence,
+        }
+    }
+
+    /// The `attempt`-th retry (1-based) of this job: the same request with a seed derived
+    /// from this one's, so it is the same on any thread count and any executor.
+    pub fn retry(&self, spec: &Spec, attempt: u32) -> Job {
+        let mut req = self.req.clone();
+        req.seed = retry_seed(self.req.seed, attempt);
+        Job::new(spec, req, &self.stage, self.occurrence)
+    }
+}
+
+/// The seed of the `attempt`-th retry of a run with `seed`.
+pub fn retry_seed(seed: u64, attempt: u32) -> u64 {
+    // "retry" in ASCII, then the attempt: disjoint from the replicate seeds of
+    // `plan::run_seed`, which mix small replicate indices.
+    const SALT: u64 = 0x7265_7472_7900_0000;
+    crate::rng::mix(seed, SALT | u64::from(attempt))
+}
+
 /// A job's record and whether it came from the store.
 #[derive(Clone, Debug)]
 pub struct Done {
+    /// The record of the last attempt: the job's own, or its retry's (another seed, so
+    /// another hash).
     pub record: RunRecord,
     pub cached: bool,
+    /// Why the earlier attempts failed, in order (empty when the first attempt stood).
+    pub retried: Vec<String>,
 }
 
 /// Progress events, for the CLI to show.
@@ -37,114 +83,250 @@ pub enum Event {
         runs: usize,
         cached: usize,
     },
+    /// A run began here; `clock` (when the executor can see it) shows its simulated time.
+    RunStarted {
+        stage: String,
+        hash: String,
+        clock: Option<Clock>,
+    },
     RunFinished {
         stage: String,
+        hash: String,
         done: usize,
+        /// Grows when failed runs are retried.
         total: usize,
         wall_s: f64,
         failed: bool,
+    },
+    /// What the executor is doing (a job array submitted, runs retried, ...).
+    Note {
+        stage: String,
+        message: String,
     },
     StageFinished {
         stage: String,
     },
 }
 
+/// What an executor works with: the spec, the store its records go to, and the progress
+/// of the stage.
+pub struct Batch<'a> {
+    pub spec: &'a Spec,
+    pub store: &'a dyn Store,
+    pub meshes: &'a Meshes,
+    pub stage: &'a str,
+    progress: &'a (dyn Fn(Event) + Sync),
+    done: AtomicUsize,
+    total: AtomicUsize,
+}
+
+impl Batch<'_> {
+    /// Report that `job` began (locally, with its clock; on a cluster, without).
+    pub fn started(&self, job: &Job, clock: Option<Clock>) {
+        (self.progress)(Event::RunStarted {
+            stage: self.stage.into(),
+            hash: job.hash.clone(),
+            clock,
+        });
+    }
+    /// Report that a run's record is in the store.
+    pub fn finished(&self, rec: &RunRecord) {
+        let done = self.done.fetch_add(1, Ordering::SeqCst) + 1;
+        (self.progress)(Event::RunFinished {
+            stage: self.stage.into(),
+            hash: rec.hash.clone(),
+            done,
+            total: self.total.load(Ordering::SeqCst),
+            wall_s: rec.wall_s,
+            failed: matches!(rec.outcome, Outcome::Failed { .. }),
+        });
+    }
+    pub fn note(&self, message: String) {
+        (self.progress)(Event::Note {
+            stage: self.stage.into(),
+            message,
+        });
+    }
+}
+
+/// Gets runs computed. The local pool and each cluster scheduler are one implementation.
+pub trait Executor: Sync {
+    /// Compute every job (none is in the store yet, or only as a failure to compute
+    /// again), put each record into `batch.store` as it finishes, report each through
+    /// [`Batch::finished`], and return the records in job order. A run that fails is a
+    /// record with its reason, not an error; errors are for an executor that cannot work
+    /// (a store that cannot be written, a scheduler that refuses the jobs).
+    fn run(&self, batch: &Batch, jobs: &[Job]) -> Result<Vec<RunRecord>, String>;
+}
+
+/// Runs on this machine: `workers` simulations at once, one thread each.
+pub struct LocalPool {
+    pub workers: usize,
+}
+
+impl Executor for LocalPool {
+    fn run(&self, batch: &Batch, jobs: &[Job]) -> Result<Vec<RunRecord>, String> {
+        // Plain worker threads pull runs from a shared counter. (Not a rayon pool: a rayon
+        // worker waiting on the engine's own pool would start further runs on its stack,
+        // running far more simulations at once than `workers` allows.)
+        let next = AtomicUsize::new(0);
+        let workers = self.workers.max(1).min(jobs.len().max(1));
+        let mut computed: Vec<(usize, Result<RunRecord, String>)> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..workers)
+                .map(|_| {
+                    scope.spawn(|| {
+                        let mut out = Vec::new();
+                        loop {
+                            let i = next.fetch_add(1, Ordering::SeqCst);
+                            let Some(job) = jobs.get(i) else { break };
+                            let clock = Clock::default();
+                            batch.started(job, Some(clock.clone()));
+                            let rec = execute(batch.spec, job, batch.meshes, 1, &clock);
+                            let stored = batch.store.put(&rec).map(|_| rec);
+                            if let Ok(r) = &stored {
+                                batch.finished(r);
+                            }
+                            out.push((i, stored));
+                        }
+                        out
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().unwrap_or_default())
+                .collect()
+        });
+        computed.sort_by_key(|(i, _)| *i);
+        if computed.len() != jobs.len() {
+            return Err("a run was lost (a worker thread panicked)".into());
+        }
+        computed.into_iter().map(|(_, r)| r).collect()
+    }
+}
+
 /// The record of every job, in job order: from the store when it holds a successful run,
-/// else computed by `workers` threads at once and stored. A failed run is recorded with
-/// its reason but computed again on the next attempt: the failure may have been the
-/// environment's (an external command, a full disk). Errors only when the store cannot be
-/// written.
+/// else computed by `executor` and stored. A failed run is recorded with its reason but
+/// computed again on the next attempt: the failure may have been the environment's (an
+/// external command, a full disk, a cluster node). When the study allows `retries`, a
+/// failed run is run again with a derived seed ([`Job::retry`]), itself looked up in the
+/// store first. Errors only when the executor cannot work.
 pub fn through_store(
     spec: &Spec,
     store: &dyn Store,
     meshes: &Meshes,
-    workers: usize,
+    executor: &dyn Executor,
     stage: &str,
     jobs: &[Job],
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Vec<Done>, String> {
-    let cached: Vec<Option<RunRecord>> = jobs
+    let lookup = |j: &Job| {
+        store
+            .get(&j.hash)
+            .filter(|r| matches!(r.outcome, Outcome::Ok { .. }))
+    };
+    let mut out: Vec<Done> = Vec::with_capacity(jobs.len());
+    let mut slots: Vec<Option<Done>> = jobs
         .iter()
         .map(|j| {
-            store
-                .get(&j.hash)
-                .filter(|r| matches!(r.outcome, Outcome::Ok { .. }))
+            lookup(j).map(|record| Done {
+                record,
+                cached: true,
+                retried: Vec::new(),
+            })
         })
         .collect();
-    let n_cached = cached.iter().filter(|c| c.is_some()).count();
+    let n_cached = slots.iter().filter(|c| c.is_some()).count();
     progress(Event::StageStarted {
         stage: stage.into(),
         runs: jobs.len(),
         cached: n_cached,
     });
-    let todo: Vec<usize> = (0..jobs.len()).filter(|i| cached[*i].is_none()).collect();
-    let done = AtomicUsize::new(n_cached);
-    let total = jobs.len();
-    // Plain worker threads pull runs from a shared counter. (Not a rayon pool: a rayon
-    // worker waiting on the engine's own pool would start further runs on its stack,
-    // running far more simulations at once than `workers` allows.)
-    let next = AtomicUsize::new(0);
-    let workers = workers.max(1).min(todo.len().max(1));
-    let mut computed: Vec<(usize, Result<RunRecord, String>)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut out = Vec::new();
-                    loop {
-                        let k = next.fetch_add(1, Ordering::SeqCst);
-                        let Some(&i) = todo.get(k) else { break };
-                        let rec = execute(spec, &jobs[i], meshes);
-                        let stored = store.put(&rec).map(|_| rec);
-                        let d = done.fetch_add(1, Ordering::SeqCst) + 1;
-                        if let Ok(r) = &stored {
-                            progress(Event::RunFinished {
-                                stage: jobs[i].stage.clone(),
-                                done: d,
-                                total,
-                                wall_s: r.wall_s,
-                                failed: matches!(r.outcome, Outcome::Failed { .. }),
+    let batch = Batch {
+        spec,
+        store,
+        meshes,
+        stage,
+        progress,
+        done: AtomicUsize::new(n_cached),
+        total: AtomicUsize::new(jobs.len()),
+    };
+    // (index of the original job, the job of this attempt, earlier failures)
+    let mut todo: Vec<(usize, Job, Vec<String>)> = (0..jobs.len())
+        .filter(|i| slots[*i].is_none())
+        .map(|i| (i, jobs[i].clone(), Vec::new()))
+        .collect();
+    let mut attempt = 0;
+    while !todo.is_empty() {
+        let to_run: Vec<Job> = todo.iter().map(|(_, j, _)| j.clone()).collect();
+        let records = executor.run(&batch, &to_run)?;
+        if records.len() != to_run.len() {
+            return Err(format!(
+                "the executor returned {} records for {} runs",
+                records.len(),
+                to_run.len()
+            ));
+        }
+        attempt += 1;
+        let mut again = Vec::new();
+        for ((i, _, mut failures), record) in todo.into_iter().zip(records) {
+            match &record.outcome {
+                Outcome::Failed { reason } if attempt <= spec.study.retries => {
+                    failures.push(reason.clone());
+                    let retry = jobs[i].retry(spec, attempt);
+                    match lookup(&retry) {
+                        Some(record) => {
+                            batch.total.fetch_add(1, Ordering::SeqCst);
+                            batch.finished(&record);
+                            slots[i] = Some(Done {
+                                record,
+                                cached: true,
+                                retried: failures,
                             });
                         }
-                        out.push((i, stored));
+                        None => again.push((i, retry, failures)),
                     }
-                    out
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    computed.sort_by_key(|(i, _)| *i);
-    let mut out: Vec<Option<Done>> = cached
-        .into_iter()
-        .map(|c| {
-            c.map(|record| Done {
-                record,
-                cached: true,
-            })
-        })
-        .collect();
-    for (i, r) in computed {
-        out[i] = Some(Done {
-            record: r?,
-            cached: false,
-        });
+                }
+                _ => {
+                    slots[i] = Some(Done {
+                        record,
+                        cached: false,
+                        retried: failures,
+                    })
+                }
+            }
+        }
+        if !again.is_empty() {
+            batch.total.fetch_add(again.len(), Ordering::SeqCst);
+            batch.note(format!(
+                "{} run(s) failed; retrying with new seeds (attempt {} of {})",
+                again.len(),
+                attempt + 1,
+                spec.study.retries + 1
+            ));
+        }
+        todo = again;
     }
-    out.into_iter()
-        .enumerate()
-        .map(|(i, d)| d.ok_or_else(|| format!("run {} was lost (a worker thread panicked)", i + 1)))
-        .collect()
+    for (i, d) in slots.into_iter().enumerate() {
+        out.push(d.ok_or_else(|| format!("run {} was lost", i + 1))?);
+    }
+    Ok(out)
 }
 
-/// Compute one run on its test's backend.
-pub fn execute(spec: &Spec, job: &Job, meshes: &Meshes) -> RunRecord {
+/// Compute one run on its test's backend; a built-in simulation uses `threads` threads
+/// (the results are the same for any count) and publishes its simulated time on `clock`.
+pub fn execute(
+    spec: &Spec,
+    job: &Job,
+    meshes: &Meshes,
+    threads: usize,
+    clock: &Clock,
+) -> RunRecord {
     let start = Instant::now();
     let test = &spec.tests[&job.req.test];
     let names: Vec<String> = test.responses.keys().cloned().collect();
     let outcome = match &test.backend {
-        Backend::Builtin => match builtin::run(spec, &job.req, meshes, 1) {
+        Backend::Builtin => match builtin::run_watched(spec, &job.req, meshes, threads, clock) {
             Ok(o) => Outcome::Ok {
                 responses: o.responses.into_iter().collect(),
                 particles: o.particles,

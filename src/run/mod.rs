@@ -134,4 +134,5 @@ pub mod campaign;
 pub mod execute;
 pub mod external;
 pub mod recorded;
+pub mod slurm;
 pub mod store;
