@@ -69,7 +69,7 @@ impl Progress {
                 cached,
             } => {
                 if let Some(old) = slot.take() {
-                    old.finish();
+                    finish(&old);
                 }
                 if let Ok(mut c) = self.clocks.lock() {
                     c.clear();
@@ -119,11 +119,18 @@ impl Progress {
             },
             Event::StageFinished { .. } => {
                 if let Some(bar) = slot.take() {
-                    bar.finish();
+                    finish(&bar);
                 }
             }
         }
     }
+}
+
+/// Leave a finished bar on its line: indicatif leaves the cursor at its end, where the
+/// next bar would overwrite it.
+fn finish(bar: &ProgressBar) {
+    bar.finish();
+    eprintln!();
 }
 
 /// The bar: stage, runs done/total, ETA, and the simulated time of each run in flight.

@@ -282,7 +282,7 @@ impl Slurm {
                         interval
                     };
             }
-            std::thread::sleep(Duration::from_millis(500));
+            std::thread::sleep(Duration::from_secs(1));
         }
     }
 }
@@ -357,6 +357,11 @@ fn active_tasks(job_id: &str) -> Result<Vec<usize>, String> {
         }
         return Err(stderr.trim().to_string());
     }
+    Ok(active_in(job_id, &String::from_utf8_lossy(&out.stdout)))
+}
+
+/// The task indices of `job_id` that `squeue --array --format="%i %T"` lists as not over.
+fn active_in(job_id: &str, squeue: &str) -> Vec<usize> {
     const OVER: [&str; 9] = [
         "COMPLETED",
         "FAILED",
@@ -369,7 +374,7 @@ fn active_tasks(job_id: &str) -> Result<Vec<usize>, String> {
         "OUT_OF_MEMORY",
     ];
     let mut tasks = Vec::new();
-    for line in String::from_utf8_lossy(&out.stdout).lines() {
+    for line in squeue.lines() {
         let mut it = line.split_whitespace();
         let (Some(id), Some(state)) = (it.next(), it.next()) else {
             continue;
@@ -385,7 +390,7 @@ fn active_tasks(job_id: &str) -> Result<Vec<usize>, String> {
             tasks.push(task);
         }
     }
-    Ok(tasks)
+    tasks
 }
 
 /// The record of a task that left none: SLURM's account of it and the end of its stderr.
@@ -429,7 +434,11 @@ fn scontrol_state(task: &str) -> Option<String> {
     if !out.status.success() {
         return None;
     }
-    let text = String::from_utf8_lossy(&out.stdout);
+    state_in(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// `JobState (exit code .., reason ..)` from `scontrol show job --oneliner` output.
+fn state_in(text: &str) -> Option<String> {
     let field = |k: &str| {
         text.split_whitespace()
             .find_map(|w| w.strip_prefix(k).and_then(|r| r.strip_prefix('=')))
@@ -524,6 +533,26 @@ fn quote(p: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Reference: the output of SLURM 22.05 (Debian 12) for an array of 4 tasks, 2 at once.
+    #[test]
+    fn squeue_lines_give_the_tasks_still_queued_or_running() {
+        let out = "1_0 RUNNING\n1_1 RUNNING\n1_2 PENDING\n1_3 PENDING\n12_0 RUNNING\n1_4 COMPLETING\n1_5 COMPLETED\n";
+        assert_eq!(active_in("1", out), vec![0, 1, 2, 3, 4]);
+        assert_eq!(active_in("12", out), vec![0]);
+        assert!(active_in("1", "").is_empty());
+    }
+
+    /// Reference: `scontrol show job --oneliner 1_2` of a task that exited with 3.
+    #[test]
+    fn scontrol_gives_state_exit_code_and_reason() {
+        let out = "JobId=4 ArrayJobId=1 ArrayTaskId=2 JobName=t.sh UserId=root(0) JobState=FAILED Reason=NonZeroExitCode Dependency=(null) Requeue=1 Restarts=0 BatchFlag=1 Reboot=0 ExitCode=3:0 RunTime=00:00:03";
+        assert_eq!(
+            state_in(out).as_deref(),
+            Some("FAILED (exit code 3:0, reason NonZeroExitCode)")
+        );
+        assert_eq!(state_in("garbage"), None);
+    }
 
     #[test]
     fn quoting_survives_spaces_and_quotes() {
