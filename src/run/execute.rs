@@ -225,7 +225,6 @@ pub fn through_store(
             .get(&j.hash)
             .filter(|r| matches!(r.outcome, Outcome::Ok { .. }))
     };
-    let mut out: Vec<Done> = Vec::with_capacity(jobs.len());
     let mut slots: Vec<Option<Done>> = jobs
         .iter()
         .map(|j| {
@@ -307,10 +306,11 @@ pub fn through_store(
         }
         todo = again;
     }
-    for (i, d) in slots.into_iter().enumerate() {
-        out.push(d.ok_or_else(|| format!("run {} was lost", i + 1))?);
-    }
-    Ok(out)
+    slots
+        .into_iter()
+        .enumerate()
+        .map(|(i, d)| d.ok_or_else(|| format!("run {} was lost", i + 1)))
+        .collect()
 }
 
 /// Compute one run on its test's backend; a built-in simulation uses `threads` threads
