@@ -9,8 +9,10 @@ pub mod fit;
 pub mod fmt;
 pub mod lsp;
 pub mod plan;
+pub mod progress;
 pub mod run;
 pub mod sim;
+pub mod worker;
 
 use clap::{Parser, Subcommand};
 
@@ -56,6 +58,9 @@ pub enum Command {
     Lsp(lsp::Args),
     /// Fit a response-surface model to a CSV of runs: ANOVA, fit statistics, coefficients, diagnostics
     Fit(fit::Args),
+    /// One run of a job list into a store: the task of a cluster job array
+    #[command(hide = true)]
+    Worker(worker::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -70,5 +75,6 @@ pub fn main() -> ExitCode {
         Command::Fit(a) => fit::run(a),
         Command::Fmt(a) => fmt::run(a),
         Command::Lsp(a) => lsp::run(a),
+        Command::Worker(a) => worker::run(a),
     }
 }
