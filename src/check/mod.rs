@@ -4,6 +4,7 @@
 
 mod design;
 mod items;
+mod liggghts;
 pub mod spec;
 mod tests;
 mod values;
@@ -50,8 +51,22 @@ impl Files for MemoryFiles {
 
 /// Parse and check one spec. The spec is `Some` only when there are no errors.
 pub fn check(source: &str, files: &dyn Files) -> (Option<Spec>, Diagnostics) {
+    check_with(source, files, &Options::default())
+}
+
+/// How to check: choices the command line makes over the spec.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    /// Run the tests on the built-in engine on this backend instead (`--backend liggghts`);
+    /// its limits are checked as if the spec had said so.
+    pub backend_override: Option<Backend>,
+}
+
+/// [`check`] with options.
+pub fn check_with(source: &str, files: &dyn Files, opts: &Options) -> (Option<Spec>, Diagnostics) {
     let (file, mut diags) = syntax::parse(source);
     let mut c = Checker::new(&file, files);
+    c.backend_override = opts.backend_override.clone();
     c.after_syntax_error = diags.has_errors();
     let spec = c.run(&file);
     diags.extend(c.diags);
@@ -187,6 +202,8 @@ pub(crate) struct Checker<'a> {
     /// Part of the file was lost to a syntax error: diagnostics about what is missing
     /// (items, pairs, uses) would only be echoes of it, so they are not reported.
     pub(crate) after_syntax_error: bool,
+    /// `--backend`: replaces the built-in backend of every test.
+    backend_override: Option<Backend>,
 }
 
 impl<'a> Checker<'a> {
@@ -202,6 +219,7 @@ impl<'a> Checker<'a> {
             conditions: IndexMap::new(),
             condition_spans: IndexMap::new(),
             after_syntax_error: false,
+            backend_override: None,
         }
     }
 
@@ -259,6 +277,7 @@ impl<'a> Checker<'a> {
         let parameters = self.parameters(file);
         let measurements = self.measurements(file, &tests);
         let design = self.design(file, &parameters, &measurements, &tests);
+        self.liggghts_limits(file, &tests, &particles, contact.as_ref());
         let fid_name = study.fidelity.clone();
         if !fidelities.contains_key(&fid_name) {
             return None;

@@ -188,6 +188,36 @@ pub enum Backend {
     },
     /// A command template with `{name}` placeholders that prints JSON responses.
     External { command: String },
+    /// LIGGGHTS-PUBLIC (3.8): calib writes its input, runs it and computes the responses
+    /// from its dump with the built-in response functions (`docs/liggghts.md`).
+    Liggghts(Liggghts),
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Liggghts {
+    /// MPI processes (`mpirun -np N` when N > 1).
+    pub processes: u32,
+    /// The LIGGGHTS executable (default `liggghts` on the PATH).
+    pub executable: Option<String>,
+    /// The cohesion model that stands in for JKR, chosen explicitly (LIGGGHTS-PUBLIC has no
+    /// JKR model).
+    pub cohesion: Option<Sjkr>,
+}
+
+/// LIGGGHTS' simplified JKR cohesion: a force `energy_density × contact area` (J/m³).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Sjkr {
+    /// `sjkr` (contact area of the sphere intersection) or `sjkr2` (2π R* δ).
+    pub model: SjkrModel,
+    /// J/m³ (LIGGGHTS `cohesionEnergyDensity`).
+    pub energy_density: Val,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SjkrModel {
+    Sjkr,
+    Sjkr2,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -187,6 +187,9 @@ impl Checker<'_> {
                 TestItem::Body { .. } | TestItem::Condition { .. } => {}
             }
         }
+        if let (Some(o), Some(Backend::Builtin)) = (&self.backend_override, &backend) {
+            backend = Some(o.clone());
+        }
         let head = Span::new(t.name.span.start, t.name.span.end);
         if factory_spans.is_empty() {
             self.err(
@@ -252,12 +255,19 @@ impl Checker<'_> {
         if v.as_ident().is_some_and(|i| i.name == "builtin") {
             return Some(Backend::Builtin);
         }
+        if v.as_ident().is_some_and(|i| i.name == "liggghts") {
+            return Some(Backend::Liggghts(Liggghts {
+                processes: 1,
+                executable: None,
+                cohesion: None,
+            }));
+        }
         let ValueKind::Call(c) = &v.kind else {
             self.err(
                 Diagnostic::new(
                     Code::WrongValue,
                     v.span,
-                    "a backend is `builtin`, `recorded(...)` or `external(...)`",
+                    "a backend is `builtin`, `liggghts`, `recorded(...)` or `external(...)`",
                 )
                 .label("not a backend")
                 .help("write `backend recorded(screen \"screen.csv\", surface \"surface.csv\")`"),
@@ -339,6 +349,7 @@ impl Checker<'_> {
                 }
                 Some(Backend::Recorded { tables, column })
             }
+            "liggghts" => self.liggghts(c).map(Backend::Liggghts),
             "external" => {
                 self.args_only(c, &["command"], "external");
                 let a = self.arg(c, "command", "external", "\"my_dem --mu {mu}\"")?;
@@ -353,11 +364,91 @@ impl Checker<'_> {
                         format!("unknown backend `{other}`"),
                     )
                     .label("not a backend")
-                    .help("backends: builtin, recorded(...), external(...)"),
+                    .help("backends: builtin, liggghts, recorded(...), external(...)"),
                 );
                 None
             }
         }
+    }
+
+    /// `liggghts(processes 2, executable "/opt/liggghts/lmp", cohesion sjkr(energy_density
+    /// 1e5 J/m3))`, every argument optional.
+    fn liggghts(&mut self, c: &ast::Call) -> Option<Liggghts> {
+        self.args_only(c, &["processes", "executable", "cohesion"], "liggghts");
+        let mut out = Liggghts {
+            processes: 1,
+            executable: None,
+            cohesion: None,
+        };
+        let mut ok = true;
+        if let Some(a) = c.named("processes") {
+            match self.count(&a.value, 1, "processes") {
+                Some(n) => out.processes = n,
+                None => ok = false,
+            }
+        }
+        if let Some(a) = c.named("executable") {
+            match &a.value.kind {
+                ValueKind::Str(s) if !s.trim().is_empty() => out.executable = Some(s.clone()),
+                _ => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            a.value.span,
+                            "the LIGGGHTS executable is a non-empty string",
+                        )
+                        .label("not a path")
+                        .help("write `executable \"/usr/bin/liggghts\"`"),
+                    );
+                    ok = false;
+                }
+            }
+        }
+        if let Some(a) = c.named("cohesion") {
+            let model = match &a.value.kind {
+                ValueKind::Call(m) if m.name.name == "sjkr" => Some((SjkrModel::Sjkr, m)),
+                ValueKind::Call(m) if m.name.name == "sjkr2" => Some((SjkrModel::Sjkr2, m)),
+                _ => None,
+            };
+            match model {
+                None => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            a.value.span,
+                            "LIGGGHTS cohesion is `sjkr(energy_density ...)` or `sjkr2(energy_density ...)`",
+                        )
+                        .label("not a LIGGGHTS cohesion model")
+                        .help("write `cohesion sjkr(energy_density 1e5 J/m3)`"),
+                    );
+                    ok = false;
+                }
+                Some((model, m)) => {
+                    self.args_only(m, &["energy_density"], m.name.name.as_str());
+                    let e = self
+                        .arg(m, "energy_density", m.name.name.as_str(), "1e5 J/m3")
+                        .and_then(|e| {
+                            self.val(
+                                &e.value,
+                                Dim::PRESSURE,
+                                Bounds::NON_NEGATIVE,
+                                "cohesion energy density",
+                                Refs::Params,
+                            )
+                        });
+                    match e {
+                        Some(energy_density) => {
+                            out.cohesion = Some(Sjkr {
+                                model,
+                                energy_density,
+                            })
+                        }
+                        None => ok = false,
+                    }
+                }
+            }
+        }
+        ok.then_some(out)
     }
 
     fn condition(

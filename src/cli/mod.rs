@@ -23,6 +23,40 @@ pub enum Format {
 }
 use std::process::ExitCode;
 
+/// Another engine for the tests the spec runs on the built-in engine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendArg {
+    /// LIGGGHTS-PUBLIC (`liggghts` on the PATH; see docs/liggghts.md)
+    Liggghts,
+}
+
+/// `--backend liggghts [--processes N]`, shared by `calib sim` and `calib run`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct BackendArgs {
+    /// Run the spec's built-in-engine tests on this engine instead (tests with another
+    /// backend keep theirs); checked for what that engine cannot express
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendArg>,
+    /// MPI processes for `--backend liggghts` (`mpirun -np N`)
+    #[arg(long, requires = "backend", value_parser = clap::value_parser!(u32).range(1..))]
+    pub processes: Option<u32>,
+}
+
+impl BackendArgs {
+    /// The checker's options for these arguments.
+    pub fn check_options(&self) -> crate::check::Options {
+        crate::check::Options {
+            backend_override: self.backend.map(|b| match b {
+                BackendArg::Liggghts => crate::check::Backend::Liggghts(crate::check::Liggghts {
+                    processes: self.processes.unwrap_or(1),
+                    executable: None,
+                    cohesion: None,
+                }),
+            }),
+        }
+    }
+}
+
 #[derive(Parser, Debug)]
 #[command(
     name = "calib",

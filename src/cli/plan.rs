@@ -103,7 +103,7 @@ fn count(c: &RunCount) -> String {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, _) = match load(&args.file) {
+    let (spec, _) = match load(&args.file, &Default::default()) {
         Ok(s) => s,
         Err(c) => return c,
     };

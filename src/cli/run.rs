@@ -31,15 +31,17 @@ pub struct Args {
     /// No progress on stderr
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub engine: super::BackendArgs,
 }
 
 /// Read and check a spec; diagnostics to stderr. Exit code 1 (errors) or 2 (I/O) on failure.
-pub fn load(path: &Path) -> Result<(Spec, String), ExitCode> {
+pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCode> {
     let source = std::fs::read_to_string(path).map_err(|e| {
         eprintln!("error: cannot read {}: {e}", path.display());
         ExitCode::from(2)
     })?;
-    let (spec, diags) = check::check(&source, &DiskFiles::beside(path));
+    let (spec, diags) = check::check_with(&source, &DiskFiles::beside(path), opts);
     if diags.has_errors() {
         let color = std::io::stderr().is_terminal();
         eprint!(
@@ -85,7 +87,7 @@ fn git_commit(dir: &Path) -> Option<String> {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, source) = match load(&args.file) {
+    let (spec, source) = match load(&args.file, &args.engine.check_options()) {
         Ok(s) => s,
         Err(c) => return c,
     };

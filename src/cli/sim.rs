@@ -4,7 +4,7 @@ use super::check::DiskFiles;
 use super::Format;
 use crate::check::{self, Spec};
 use crate::diagnostics::render;
-use crate::run::{self, builtin};
+use crate::run::{self, builtin, liggghts};
 use crate::units::{parse_unit, Dim};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -39,6 +39,8 @@ pub struct Args {
     /// Write the final particle state as VTK PolyData (ParaView) into this folder
     #[arg(long, value_name = "DIR")]
     pub dump: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: super::BackendArgs,
 }
 
 /// `NAME=VALUE[UNIT]` → (name, SI value); a bare number is in `default_unit`.
@@ -79,12 +81,12 @@ fn assignment(
     Ok((name.to_string(), x * factor))
 }
 
-fn load(path: &PathBuf) -> Result<Spec, ExitCode> {
+fn load(path: &PathBuf, opts: &check::Options) -> Result<Spec, ExitCode> {
     let source = std::fs::read_to_string(path).map_err(|e| {
         eprintln!("error: cannot read {}: {e}", path.display());
         ExitCode::from(2)
     })?;
-    let (spec, diags) = check::check(&source, &DiskFiles::beside(path));
+    let (spec, diags) = check::check_with(&source, &DiskFiles::beside(path), opts);
     let name = path.display().to_string();
     if diags.has_errors() {
         let color = std::io::stderr().is_terminal();
@@ -110,7 +112,7 @@ pub fn display(v: f64, dim: Dim) -> String {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let spec = match load(&args.file) {
+    let spec = match load(&args.file, &args.engine.check_options()) {
         Ok(s) => s,
         Err(code) => return code,
     };
@@ -176,14 +178,19 @@ pub fn run(args: &Args) -> ExitCode {
             }
         }
     }
+    let engine = match &t.backend {
+        check::Backend::Liggghts(l) => format!("LIGGGHTS, {} process(es)", l.processes),
+        _ => format!("{} thread(s)", args.threads.max(1)),
+    };
     if !matches!(args.format, Format::Json) {
-        eprintln!(
-            "running {test} ({fidelity} fidelity, seed {seed}, {} thread(s))…",
-            args.threads.max(1)
-        );
+        eprintln!("running {test} ({fidelity} fidelity, seed {seed}, {engine})…");
     }
     let start = Instant::now();
-    let out = match builtin::run(&spec, &req, &meshes, args.threads.max(1)) {
+    let result = match &t.backend {
+        check::Backend::Liggghts(l) => liggghts::run(&spec, &req, &meshes, l),
+        _ => builtin::run(&spec, &req, &meshes, args.threads.max(1)),
+    };
+    let out = match result {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: the simulation failed: {e}");
@@ -224,6 +231,10 @@ pub fn run(args: &Args) -> ExitCode {
                 "seed": seed,
                 "fidelity": fidelity,
                 "threads": args.threads.max(1),
+                "backend": match &t.backend {
+                    check::Backend::Liggghts(_) => "liggghts",
+                    _ => "builtin",
+                },
                 "conditions": req.conditions,
                 "point": req.point,
             });

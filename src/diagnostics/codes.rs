@@ -56,6 +56,8 @@ codes! {
     MeasureCondition = "E0702", Error, "measurement at an unknown condition";
     FileNotFound = "E0801", Error, "file not found";
     MeasureFile = "E0802", Error, "malformed measurement file";
+    LiggghtsNoJkr = "E0901", Error, "LIGGGHTS has no JKR cohesion";
+    LiggghtsUnsupported = "E0902", Error, "feature the LIGGGHTS backend cannot translate";
 }
 
 impl Serialize for Code {

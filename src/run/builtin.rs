@@ -427,23 +427,49 @@ pub fn run(
     threads: usize,
 ) -> Result<RunOutput, RunError> {
     let scene = scene(spec, req, meshes)?;
-    let test = &spec.tests[&req.test];
-    // Discharge rates need snapshots inside their windows.
-    let every = test
-        .responses
+    let opts = dem::RunOptions {
+        threads,
+        seed: req.seed,
+        snapshot_every: snapshot_every(&spec.tests[&req.test]),
+    };
+    let result = dem::simulate(&scene, &opts)?;
+    let (responses, uncertainties) = responses(spec, req, &result.snapshot, &result.snapshots)?;
+    Ok(RunOutput {
+        responses,
+        uncertainties,
+        particles: result.snapshot.bodies.len(),
+        steps: result.stats.steps,
+        simulated_s: result.snapshot.time,
+        final_snapshot: result.snapshot,
+    })
+}
+
+/// How often a run of `test` must keep an intermediate snapshot, s: discharge rates need
+/// snapshots inside their windows.
+pub fn snapshot_every(test: &check::Test) -> Option<f64> {
+    test.responses
         .values()
         .filter_map(|r| match r {
             Response::DischargeRate { start, end, .. } => Some((end - start) / 20.0),
             _ => None,
         })
-        .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.min(b))));
-    let opts = dem::RunOptions {
-        threads,
-        seed: req.seed,
-        snapshot_every: every,
-    };
-    let result = dem::simulate(&scene, &opts)?;
-    let snap = &result.snapshot;
+        .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.min(b))))
+}
+
+/// Response values (SI, in the test's order) and their uncertainties, from the final
+/// particle state `snap` and the intermediate `snapshots` (time order) of a run of `req`,
+/// whichever engine produced them.
+#[allow(clippy::type_complexity)]
+pub fn responses(
+    spec: &Spec,
+    req: &RunRequest,
+    snap: &Snapshot,
+    snapshots: &[Snapshot],
+) -> Result<(IndexMap<String, f64>, IndexMap<String, f64>), RunError> {
+    let test = spec
+        .tests
+        .get(&req.test)
+        .ok_or_else(|| RunError::Lower(format!("unknown test `{}`", req.test)))?;
     let mut responses = IndexMap::new();
     let mut uncertainties = IndexMap::new();
     for (name, resp) in &test.responses {
@@ -488,8 +514,7 @@ pub fn run(
             Response::DischargeRate { body, start, end } => {
                 let outlet = resolve(&test.bodies[body].position[2], req);
                 let at = |t: f64| {
-                    result
-                        .snapshots
+                    snapshots
                         .iter()
                         .min_by(|a, b| (a.time - t).abs().total_cmp(&(b.time - t).abs()))
                 };
@@ -518,14 +543,7 @@ pub fn run(
         }
         responses.insert(name.clone(), value);
     }
-    Ok(RunOutput {
-        responses,
-        uncertainties,
-        particles: snap.bodies.len(),
-        steps: result.stats.steps,
-        simulated_s: snap.time,
-        final_snapshot: result.snapshot,
-    })
+    Ok((responses, uncertainties))
 }
 
 /// The volume a body encloses as a response region, and its floor height.

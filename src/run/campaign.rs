@@ -801,6 +801,17 @@ fn execute(spec: &Spec, job: &Job, meshes: &Meshes) -> RunRecord {
                 }
             }
         },
+        Backend::Liggghts(cfg) => match super::liggghts::run(spec, &job.req, meshes, cfg) {
+            Ok(o) => Outcome::Ok {
+                responses: o.responses.into_iter().collect(),
+                particles: o.particles,
+                steps: o.steps,
+                simulated_s: o.simulated_s,
+            },
+            Err(e) => Outcome::Failed {
+                reason: e.to_string(),
+            },
+        },
         Backend::External { command } => match external::run(command, &job.req, &names) {
             Ok(v) => Outcome::Ok {
                 responses: v.into_iter().collect(),

@@ -132,5 +132,6 @@ pub fn resolve(v: &Val, req: &RunRequest) -> f64 {
 
 pub mod campaign;
 pub mod external;
+pub mod liggghts;
 pub mod recorded;
 pub mod store;
