@@ -40,6 +40,8 @@ pub struct Input {
     pub dt: f64,
     /// Particles the factories insert in all.
     pub expected_particles: u64,
+    /// When the last feed has delivered its mass at its rate, s.
+    pub feeds_end: f64,
     /// Atom type (1-based) of each particle template, in template order; wall material
     /// types follow.
     pub template_types: Vec<usize>,
@@ -296,6 +298,7 @@ pub fn input(
     let mut primes = Primes::new(req.seed);
     let every = ((2e-3 / dt).round() as u64).max(1);
     let mut expected = 0u64;
+    let mut feeds_end: f64 = 0.0;
     let mut k = 0usize;
     for (fi, f) in scene.factories.iter().enumerate() {
         let region = format!("factory_{}", fi + 1);
@@ -356,6 +359,7 @@ pub fn input(
                 "fix pdd{k} all particledistribution/discrete {} 1 pts{k} 1.0",
                 primes.next()
             );
+            feeds_end = feeds_end.max(it.rate.map_or(0.0, |r| it.mass / r));
             let rate = match it.rate {
                 Some(r) => r / m,
                 // All at once: within one insertion.
@@ -434,6 +438,7 @@ pub fn input(
         files,
         dt,
         expected_particles: expected,
+        feeds_end,
         template_types: (1..=ntpl).collect(),
     })
 }
@@ -526,12 +531,13 @@ fn segments(r: f64, rmin: f64) -> usize {
 }
 
 /// A surface of revolution about z between (r0, z0) and (r1, z1), in rings of quads split
-/// into triangles of moderate aspect ratio.
+/// into triangles no longer than about ten times their width (fewer triangles keep
+/// LIGGGHTS' mesh walls fast: they cost more than the particle pairs in a small pour).
 fn band(r0: f64, z0: f64, r1: f64, z1: f64, n: usize, out: &mut Vec<Tri>) {
     let rmean = 0.5 * (r0 + r1);
     let width = 2.0 * std::f64::consts::PI * rmean.max(1e-9) / n as f64;
     let slant = (r1 - r0).hypot(z1 - z0);
-    let rings = ((slant / width).ceil() as usize).clamp(1, 400);
+    let rings = ((slant / (10.0 * width)).ceil() as usize).clamp(1, 400);
     let at = |i: usize, k: usize| {
         let s = k as f64 / rings as f64;
         let (r, z) = (r0 + (r1 - r0) * s, z0 + (z1 - z0) * s);
@@ -845,7 +851,10 @@ pub fn run(
         .map_err(fail)?
         .pop()
         .ok_or_else(|| fail("the final dump holds no frame".into()))?;
-    if (last.bodies.len() as u64) < inp.expected_particles {
+    // A run that outlasts its feeds must hold every particle (LIGGGHTS drops what it
+    // cannot place; the built-in engine defers it): otherwise the two would differ.
+    let tick = 2e-3 + 2.0 * inp.dt;
+    if last.time > inp.feeds_end + tick && (last.bodies.len() as u64) < inp.expected_particles {
         return Err(fail(format!(
             "inserted {} of {} particles: the factory region is too small for the feed rate",
             last.bodies.len(),

@@ -1,0 +1,260 @@
+//! The LIGGGHTS backend: the input it writes (checked without LIGGGHTS), the diagnostics of
+//! `--backend liggghts`, and the same small pour on both engines (needs `liggghts` on the
+//! PATH; skipped with a message where it is missing — `ci/install-liggghts.sh` installs it).
+
+use calib::check::{self, check_with, Backend, Liggghts, MemoryFiles, Spec};
+use calib::dem;
+use calib::diagnostics::Code;
+use calib::run::{self, builtin, liggghts, store};
+use std::path::PathBuf;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn on_liggghts(processes: u32) -> check::Options {
+    check::Options {
+        backend_override: Some(Backend::Liggghts(Liggghts {
+            processes,
+            executable: None,
+            cohesion: None,
+        })),
+    }
+}
+
+fn pour_text() -> String {
+    std::fs::read_to_string(root().join("examples/pour_small.calib")).expect("example")
+}
+
+fn checked(text: &str, opts: &check::Options) -> Spec {
+    let (spec, d) = check_with(text, &MemoryFiles::default(), opts);
+    spec.unwrap_or_else(|| panic!("{d:?}"))
+}
+
+fn cfg(spec: &Spec, test: &str) -> Liggghts {
+    match &spec.tests[test].backend {
+        Backend::Liggghts(l) => l.clone(),
+        b => panic!("not on LIGGGHTS: {b:?}"),
+    }
+}
+
+/// The line of `script` that starts with `prefix`.
+fn line<'a>(script: &'a str, prefix: &str) -> &'a str {
+    script
+        .lines()
+        .find(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("no `{prefix}` line in\n{script}"))
+}
+
+#[test]
+fn input_carries_the_specs_model_in_si() {
+    let spec = checked(&pour_text(), &on_liggghts(1));
+    let req = run::request(
+        &spec,
+        "pour",
+        &[("mu".into(), 0.4), ("mur".into(), 0.2)],
+        &[],
+        3,
+        "full",
+    )
+    .expect("request");
+    let inp =
+        liggghts::input(&spec, &req, &Default::default(), &cfg(&spec, "pour")).expect("input");
+    let s = &inp.script;
+    // Hertz with tangential history and CDT rolling friction, for pairs and walls alike.
+    assert_eq!(
+        line(s, "pair_style"),
+        "pair_style gran model hertz tangential history rolling_friction cdt"
+    );
+    assert!(line(s, "fix wall_table").contains(
+        "wall/gran model hertz tangential history rolling_friction cdt primitive type 2 zplane 0"
+    ));
+    // Types: 1 = bead (glass), 2 = walls (steel). Moduli in Pa, from the spec's MPa / GPa.
+    assert_eq!(
+        line(s, "fix m1"),
+        "fix m1 all property/global youngsModulus peratomtype 5000000 2e11"
+    );
+    assert_eq!(
+        line(s, "fix m2"),
+        "fix m2 all property/global poissonsRatio peratomtype 0.25 0.3"
+    );
+    // Pair matrices, row by row: glass~glass, glass~steel, steel~glass, steel~steel
+    // (steel~steel never meets: placeholders).
+    assert!(line(s, "fix m3").ends_with("peratomtypepair 2 0.5 0.5 0.5 0.5"));
+    assert!(line(s, "fix m4").ends_with("peratomtypepair 2 0.4 0.5 0.5 0"));
+    assert!(line(s, "fix m5").ends_with("peratomtypepair 2 0.2 0.05 0.05 0"));
+    // The built-in engine's own time step and gravity.
+    let scene = builtin::scene(&spec, &req, &Default::default()).expect("scene");
+    let sim = dem::Simulation::new(&scene, &dem::RunOptions::default()).expect("sim");
+    let dt: f64 = line(s, "timestep ")[9..].parse().expect("dt");
+    assert_eq!(dt, sim.time_step());
+    assert_eq!(inp.dt, sim.time_step());
+    assert_eq!(
+        line(s, "fix gravi"),
+        "fix gravi all gravity 9.81 vector 0 0 -1"
+    );
+    // 10.5 g of 2 mm glass beads (10.47 mg each): 1003 particles, at 40 g/s, radius in m.
+    assert_eq!(inp.expected_particles, 1003);
+    assert!(line(s, "fix pts1").ends_with("density constant 2500 radius constant 0.001"));
+    let ins = line(s, "fix ins1");
+    assert!(
+        ins.contains("nparticles 1003 particlerate 3819.71"),
+        "{ins}"
+    );
+    // Settling: the built-in criterion, RMS speed 5 mm/s → ½ v² = 1.25e-5 J/kg.
+    assert!(s.contains("ke/(mass(all)+1e-300)) < 1.25e-5"), "{s}");
+    assert!(line(s, "write_dump").contains("radius mass"));
+}
+
+#[test]
+fn walls_become_meshes_on_the_true_surfaces() {
+    let spec = checked(&pour_text(), &on_liggghts(1));
+    let req = run::request(&spec, "pour", &[], &[], 1, "full").expect("request");
+    let inp =
+        liggghts::input(&spec, &req, &Default::default(), &cfg(&spec, "pour")).expect("input");
+    let names: Vec<&str> = inp.files.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["funnel.stl", "plate.stl"]);
+    assert!(inp
+        .script
+        .contains("mesh n_meshes 2 meshes mesh_funnel mesh_plate"));
+    // Every vertex of the funnel lies on the cone: outlet radius 6 mm at z = 45 mm, 25 mm at
+    // z = 75 mm (tolerance 1e-12 m, the printing precision).
+    let funnel = &inp.files[0].1;
+    let mut n = 0;
+    for l in funnel
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("vertex "))
+    {
+        let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        let r = v[0].hypot(v[1]);
+        let expect = 0.006 + (0.025 - 0.006) * (v[2] - 0.045) / 0.030;
+        assert!(
+            (r - expect).abs() < 1e-12,
+            "vertex {v:?}: r {r}, cone {expect}"
+        );
+        assert!((0.045 - 1e-12..=0.075 + 1e-12).contains(&v[2]));
+        n += 1;
+    }
+    assert!(n >= 3 * 96, "{n} vertices");
+}
+
+#[test]
+fn epsd_rolling_and_opted_sjkr_cohesion_are_written() {
+    let text = pour_text()
+        .replace(
+            "contact hertz_mindlin + rolling(constant_torque)",
+            "contact hertz_mindlin + rolling(epsd) + jkr",
+        )
+        .replace(
+            "rolling_friction mur }",
+            "rolling_friction mur  surface_energy 0.1 J/m2 }",
+        )
+        .replace(
+            "  response angle",
+            "  backend liggghts(processes 2, cohesion sjkr(energy_density 2e5 J/m3))\n  response angle",
+        );
+    let spec = checked(&text, &check::Options::default());
+    let c = cfg(&spec, "pour");
+    assert_eq!(c.processes, 2);
+    let req = run::request(&spec, "pour", &[], &[], 1, "full").expect("request");
+    let s = liggghts::input(&spec, &req, &Default::default(), &c)
+        .expect("input")
+        .script;
+    assert_eq!(
+        line(&s, "pair_style"),
+        "pair_style gran model hertz tangential history cohesion sjkr rolling_friction epsd2"
+    );
+    // Only glass~glass has a surface energy: the others get no cohesion.
+    assert!(line(&s, "fix m6").ends_with("cohesionEnergyDensity peratomtypepair 2 200000 0 0 0"));
+}
+
+#[test]
+fn jkr_without_an_explicit_stand_in_is_an_error_under_the_override() {
+    let text = pour_text().replace(
+        "contact hertz_mindlin + rolling(constant_torque)",
+        "contact hertz_mindlin + rolling(constant_torque) + jkr",
+    );
+    // Fine on the built-in engine (a warning at most), an error once sent to LIGGGHTS.
+    let (spec, d) = check_with(&text, &MemoryFiles::default(), &Default::default());
+    assert!(spec.is_some(), "{d:?}");
+    let (spec, d) = check_with(&text, &MemoryFiles::default(), &on_liggghts(1));
+    assert!(spec.is_none());
+    let e = d
+        .iter()
+        .find(|d| d.code == Code::LiggghtsNoJkr)
+        .expect("E0901");
+    assert!(e.help.as_deref().unwrap_or("").contains("sjkr"), "{e:?}");
+}
+
+#[test]
+fn builtin_and_liggghts_runs_never_share_a_store_entry() {
+    let text = pour_text();
+    let a = checked(&text, &Default::default());
+    let b = checked(&text, &on_liggghts(1));
+    let ra = run::request(&a, "pour", &[], &[], 1, "full").expect("request");
+    let rb = run::request(&b, "pour", &[], &[], 1, "full").expect("request");
+    assert_eq!(ra, rb);
+    assert_ne!(store::run_hash(&a, &ra, ""), store::run_hash(&b, &rb, ""));
+}
+
+/// `liggghts` on the PATH?
+fn liggghts_installed() -> bool {
+    std::env::var_os("PATH")
+        .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join("liggghts").is_file()))
+}
+
+/// The issue's acceptance test: the same small pour (1003 beads of 2 mm, Hertz–Mindlin,
+/// friction 0.5, CDT rolling friction 0.15, through a funnel onto a 36 mm plate) on both
+/// engines; the mean repose angle over the same seeds agrees within 2 degrees.
+#[test]
+fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
+    if !liggghts_installed() {
+        println!(
+            "SKIPPED small_pour_repose_angle_agrees_with_the_builtin_engine: `liggghts` is not \
+             on the PATH (run ci/install-liggghts.sh, or apt-get install liggghts openmpi-bin)"
+        );
+        return;
+    }
+    let builtin_spec = checked(&pour_text(), &Default::default());
+    let lig_spec = checked(&pour_text(), &on_liggghts(1));
+    let seeds = [3u64, 4];
+    let (mut sum_b, mut sum_l) = (0.0, 0.0);
+    for &seed in &seeds {
+        let req = run::request(&builtin_spec, "pour", &[], &[], seed, "full").expect("request");
+        let t = std::time::Instant::now();
+        let b = builtin::run(&builtin_spec, &req, &Default::default(), 1).expect("builtin run");
+        let tb = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let l = liggghts::run(
+            &lig_spec,
+            &req,
+            &Default::default(),
+            &cfg(&lig_spec, "pour"),
+        )
+        .expect("LIGGGHTS run");
+        let tl = t.elapsed().as_secs_f64();
+        let (ab, al) = (
+            b.responses["angle"].to_degrees(),
+            l.responses["angle"].to_degrees(),
+        );
+        println!(
+            "seed {seed}: builtin {ab:.2} deg ({} particles, {:.2} s simulated, {tb:.0} s wall), \
+             LIGGGHTS {al:.2} deg ({} particles, {:.2} s simulated, {tl:.0} s wall)",
+            b.particles, b.simulated_s, l.particles, l.simulated_s
+        );
+        assert_eq!(
+            b.particles, l.particles,
+            "both engines insert the same beads"
+        );
+        sum_b += ab;
+        sum_l += al;
+    }
+    let n = seeds.len() as f64;
+    let (mb, ml) = (sum_b / n, sum_l / n);
+    println!("mean repose angle: builtin {mb:.2} deg, LIGGGHTS {ml:.2} deg");
+    assert!(
+        (mb - ml).abs() <= 2.0,
+        "mean repose angles differ by {:.2} deg (builtin {mb:.2}, LIGGGHTS {ml:.2})",
+        (mb - ml).abs()
+    );
+}
