@@ -93,12 +93,12 @@ fn input_carries_the_specs_model_in_si() {
         line(s, "fix gravi"),
         "fix gravi all gravity 9.81 vector 0 0 -1"
     );
-    // 10.5 g of 2 mm glass beads (10.47 mg each): 1003 particles, at 40 g/s, radius in m.
-    assert_eq!(inp.expected_particles, 1003);
+    // 21 g of 2 mm glass beads (10.47 mg each): 2005 particles, at 60 g/s, radius in m.
+    assert_eq!(inp.expected_particles, 2005);
     assert!(line(s, "fix pts1").ends_with("density constant 2500 radius constant 0.001"));
     let ins = line(s, "fix ins1");
     assert!(
-        ins.contains("nparticles 1003 particlerate 3819.71"),
+        ins.contains("nparticles 2005 particlerate 5729.577"),
         "{ins}"
     );
     // Settling: the built-in criterion, RMS speed 5 mm/s → ½ v² = 1.25e-5 J/kg.
@@ -203,8 +203,8 @@ fn liggghts_installed() -> bool {
         .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join("liggghts").is_file()))
 }
 
-/// The acceptance test: the same small pour (1003 beads of 2 mm, Hertz–Mindlin,
-/// friction 0.5, CDT rolling friction 0.15, through a funnel onto a 36 mm plate) on both
+/// The acceptance test: the same small pour (2005 beads of 2 mm, Hertz–Mindlin,
+/// friction 0.5, CDT rolling friction 0.15, through a funnel onto a 44 mm plate) on both
 /// engines; the mean repose angle over the same seeds agrees within 2 degrees.
 #[test]
 fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
@@ -218,21 +218,40 @@ fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
     let builtin_spec = checked(&pour_text(), &Default::default());
     let lig_spec = checked(&pour_text(), &on_liggghts(1));
     let seeds = [3u64, 4];
+    let req = |seed| run::request(&builtin_spec, "pour", &[], &[], seed, "full").expect("request");
+    // The engines side by side (LIGGGHTS is another process): wall time ≈ the slower one.
+    let (b, l) = std::thread::scope(|s| {
+        let b = s.spawn(|| {
+            seeds
+                .iter()
+                .map(|&seed| {
+                    let t = std::time::Instant::now();
+                    let o = builtin::run(&builtin_spec, &req(seed), &Default::default(), 1)
+                        .expect("builtin run");
+                    (o, t.elapsed().as_secs_f64())
+                })
+                .collect::<Vec<_>>()
+        });
+        let l = s.spawn(|| {
+            seeds
+                .iter()
+                .map(|&seed| {
+                    let t = std::time::Instant::now();
+                    let o = liggghts::run(
+                        &lig_spec,
+                        &req(seed),
+                        &Default::default(),
+                        &cfg(&lig_spec, "pour"),
+                    )
+                    .expect("LIGGGHTS run");
+                    (o, t.elapsed().as_secs_f64())
+                })
+                .collect::<Vec<_>>()
+        });
+        (b.join().expect("builtin"), l.join().expect("LIGGGHTS"))
+    });
     let (mut sum_b, mut sum_l) = (0.0, 0.0);
-    for &seed in &seeds {
-        let req = run::request(&builtin_spec, "pour", &[], &[], seed, "full").expect("request");
-        let t = std::time::Instant::now();
-        let b = builtin::run(&builtin_spec, &req, &Default::default(), 1).expect("builtin run");
-        let tb = t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        let l = liggghts::run(
-            &lig_spec,
-            &req,
-            &Default::default(),
-            &cfg(&lig_spec, "pour"),
-        )
-        .expect("LIGGGHTS run");
-        let tl = t.elapsed().as_secs_f64();
+    for ((seed, (b, tb)), (l, tl)) in seeds.iter().zip(&b).zip(&l) {
         let (ab, al) = (
             b.responses["angle"].to_degrees(),
             l.responses["angle"].to_degrees(),
