@@ -209,7 +209,10 @@ fn liggghts_installed() -> bool {
 #[test]
 fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
     if !liggghts_installed() {
-        println!(
+        // Straight to stderr, past the test harness's capture: the skip must be seen.
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
             "SKIPPED small_pour_repose_angle_agrees_with_the_builtin_engine: `liggghts` is not \
              on the PATH (run ci/install-liggghts.sh, or apt-get install liggghts openmpi-bin)"
         );

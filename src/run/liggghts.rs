@@ -916,8 +916,19 @@ mod tests {
         assert!(0.04 * (1.0 - (std::f64::consts::PI / n as f64).cos()) <= 0.05 * 0.001);
         let mut t = Vec::new();
         band(0.04, 0.0, 0.04, 0.002, n, &mut t);
-        assert_eq!(t.len(), 2 * n);
-        disc(0.04, 0.0, n, &mut t);
-        assert_eq!(t.len(), 3 * n, "a disc is a fan of n triangles");
+        assert_eq!(t.len(), 2 * n, "a 2 mm band is one ring of quads");
+        // A disc covers the inscribed n-gon exactly: area n/2 r² sin(2π/n) (1e-12 relative).
+        let mut d = Vec::new();
+        disc(0.04, 0.0, n, &mut d);
+        let area: f64 = d
+            .iter()
+            .map(|[a, b, c]| {
+                let (u, v) = (sub(*b, *a), sub(*c, *a));
+                0.5 * (u[0] * v[1] - u[1] * v[0]).abs()
+            })
+            .sum();
+        let ngon = 0.5 * n as f64 * 0.04f64.powi(2) * (2.0 * std::f64::consts::PI / n as f64).sin();
+        assert!((area - ngon).abs() <= 1e-12 * ngon, "{area} vs {ngon}");
+        assert!(d.iter().flatten().all(|p| p[2] == 0.0));
     }
 }
