@@ -42,9 +42,6 @@ pub struct Input {
     pub expected_particles: u64,
     /// When the last feed has delivered its mass at its rate, s.
     pub feeds_end: f64,
-    /// Atom type (1-based) of each particle template, in template order; wall material
-    /// types follow.
-    pub template_types: Vec<usize>,
 }
 
 /// Write the LIGGGHTS input for `req`. Pure: no files are touched.
@@ -108,10 +105,12 @@ pub fn input(
         };
         wall_type.push(ty);
     }
-    let ntypes = type_material.len().max(1);
     if type_material.is_empty() {
-        type_material.push(0);
+        return Err(RunError::Lower(
+            "the test has neither particles nor walls: nothing for LIGGGHTS to run".into(),
+        ));
     }
+    let ntypes = type_material.len();
 
     let mut s = String::new();
     let w = &mut s;
@@ -439,7 +438,6 @@ pub fn input(
         dt,
         expected_particles: expected,
         feeds_end,
-        template_types: (1..=ntpl).collect(),
     })
 }
 
