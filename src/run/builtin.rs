@@ -456,16 +456,17 @@ pub fn snapshot_every(test: &check::Test) -> Option<f64> {
         .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.min(b))))
 }
 
-/// Response values (SI, in the test's order) and their uncertainties, from the final
-/// particle state `snap` and the intermediate `snapshots` (time order) of a run of `req`,
-/// whichever engine produced them.
-#[allow(clippy::type_complexity)]
+/// Response values and their uncertainties (SI, by response name, in the test's order).
+pub type Responses = (IndexMap<String, f64>, IndexMap<String, f64>);
+
+/// The test's responses from the final particle state `snap` and the intermediate
+/// `snapshots` (time order) of a run of `req`, whichever engine produced them.
 pub fn responses(
     spec: &Spec,
     req: &RunRequest,
     snap: &Snapshot,
     snapshots: &[Snapshot],
-) -> Result<(IndexMap<String, f64>, IndexMap<String, f64>), RunError> {
+) -> Result<Responses, RunError> {
     let test = spec
         .tests
         .get(&req.test)
