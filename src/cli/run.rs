@@ -50,6 +50,8 @@ pub struct Args {
     /// SLURM: at most this many runs of a stage at once (default: no limit)
     #[arg(long)]
     pub max_parallel: Option<usize>,
+    #[command(flatten)]
+    pub engine: super::BackendArgs,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -61,12 +63,12 @@ pub enum ExecutorKind {
 }
 
 /// Read and check a spec; diagnostics to stderr. Exit code 1 (errors) or 2 (I/O) on failure.
-pub fn load(path: &Path) -> Result<(Spec, String), ExitCode> {
+pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCode> {
     let source = std::fs::read_to_string(path).map_err(|e| {
         eprintln!("error: cannot read {}: {e}", path.display());
         ExitCode::from(2)
     })?;
-    let (spec, diags) = check::check(&source, &DiskFiles::beside(path));
+    let (spec, diags) = check::check_with(&source, &DiskFiles::beside(path), opts);
     if diags.has_errors() {
         let color = std::io::stderr().is_terminal();
         eprint!(
@@ -117,6 +119,7 @@ fn slurm(args: &Args, store: &Path) -> Result<Slurm, String> {
         cpus_per_task: args.cpus_per_task,
         max_parallel: args.max_parallel,
         max_poll: std::time::Duration::from_secs(30),
+        worker_args: args.engine.to_args(),
     })
 }
 
@@ -133,7 +136,7 @@ fn git_commit(dir: &Path) -> Option<String> {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, source) = match load(&args.file) {
+    let (spec, source) = match load(&args.file, &args.engine.check_options()) {
         Ok(s) => s,
         Err(c) => return c,
     };

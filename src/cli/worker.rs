@@ -24,10 +24,12 @@ pub struct Args {
     /// Threads of the simulation (results are the same for any count)
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    #[command(flatten)]
+    pub engine: super::BackendArgs,
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, _) = match super::run::load(&args.spec) {
+    let (spec, _) = match super::run::load(&args.spec, &args.engine.check_options()) {
         Ok(s) => s,
         Err(c) => return c,
     };

@@ -325,18 +325,20 @@ pub fn execute(
     let start = Instant::now();
     let test = &spec.tests[&job.req.test];
     let names: Vec<String> = test.responses.keys().cloned().collect();
-    let outcome = match &test.backend {
-        Backend::Builtin => match builtin::run_watched(spec, &job.req, meshes, threads, clock) {
-            Ok(o) => Outcome::Ok {
-                responses: o.responses.into_iter().collect(),
-                particles: o.particles,
-                steps: o.steps,
-                simulated_s: o.simulated_s,
-            },
-            Err(e) => Outcome::Failed {
-                reason: e.to_string(),
-            },
+    let simulated = |r: Result<builtin::RunOutput, builtin::RunError>| match r {
+        Ok(o) => Outcome::Ok {
+            responses: o.responses.into_iter().collect(),
+            particles: o.particles,
+            steps: o.steps,
+            simulated_s: o.simulated_s,
         },
+        Err(e) => Outcome::Failed {
+            reason: e.to_string(),
+        },
+    };
+    let outcome = match &test.backend {
+        Backend::Builtin => simulated(builtin::run_watched(spec, &job.req, meshes, threads, clock)),
+        Backend::Liggghts(cfg) => simulated(super::liggghts::run(spec, &job.req, meshes, cfg)),
         Backend::Recorded { tables, column } => match tables.get(&job.stage) {
             None => Outcome::Failed {
                 reason: format!("the recorded backend has no `{}` table", job.stage),

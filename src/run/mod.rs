@@ -133,6 +133,7 @@ pub fn resolve(v: &Val, req: &RunRequest) -> f64 {
 pub mod campaign;
 pub mod execute;
 pub mod external;
+pub mod liggghts;
 pub mod recorded;
 pub mod slurm;
 pub mod store;

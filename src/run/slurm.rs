@@ -43,6 +43,9 @@ pub struct Slurm {
     pub max_parallel: Option<usize>,
     /// Longest pause between two `squeue` queries (they start 2 s apart and double).
     pub max_poll: Duration,
+    /// Further arguments of every `calib worker` (e.g. `--backend liggghts`), so the
+    /// tasks check the spec exactly as the driver did.
+    pub worker_args: Vec<String>,
 }
 
 /// The runs of one array, one per task index.
@@ -156,7 +159,7 @@ impl Slurm {
             "#!/bin/sh\n\
              # calib: {} run(s) of stage `{}` of {}, one per array task.\n\
              # Submitted as: sbatch {} {name}.sh\n\
-             exec {} worker --spec {} --jobs {} --index \"$SLURM_ARRAY_TASK_ID\" --store {} --threads {}\n",
+             exec {} worker --spec {} --jobs {} --index \"$SLURM_ARRAY_TASK_ID\" --store {} --threads {}{}\n",
             jobs.len(),
             batch.stage,
             self.spec_file.display(),
@@ -166,6 +169,10 @@ impl Slurm {
             quote(&list_path),
             quote(&self.store_root),
             self.cpus_per_task.max(1),
+            self.worker_args
+                .iter()
+                .map(|a| format!(" {}", quote(std::path::Path::new(a))))
+                .collect::<String>(),
         );
         let script_path = dir.join(format!("{name}.sh"));
         write(&script_path, &script)?;
