@@ -1,6 +1,6 @@
 //! The LIGGGHTS backend: the input it writes (checked without LIGGGHTS), the diagnostics of
 //! `--backend liggghts`, and the same small pour on both engines (needs `liggghts` on the
-//! PATH; skipped with a message where it is missing — `ci/install-liggghts.sh` installs it).
+//! PATH; skipped with a message where it is missing — `.ci/install-liggghts.sh` installs it).
 
 use calib::check::{self, check_with, Backend, Liggghts, MemoryFiles, Spec};
 use calib::dem;
@@ -214,7 +214,7 @@ fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
         let _ = writeln!(
             std::io::stderr(),
             "SKIPPED small_pour_repose_angle_agrees_with_the_builtin_engine: `liggghts` is not \
-             on the PATH (run ci/install-liggghts.sh, or apt-get install liggghts openmpi-bin)"
+             on the PATH (run .ci/install-liggghts.sh, or apt-get install liggghts openmpi-bin)"
         );
         return;
     }
