@@ -8,6 +8,7 @@
 pub mod check;
 pub mod cli;
 pub mod dem;
+pub mod diagnose;
 pub mod diagnostics;
 pub mod doe;
 pub mod plan;

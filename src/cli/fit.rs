@@ -223,6 +223,9 @@ pub fn analyse(args: &Args, text: &str) -> Result<String, Failure> {
             None,
         ),
     };
+    // Terms one degree up that the data ask for (curvature, an interaction): docs/diagnose.md
+    let missing =
+        crate::diagnose::surface::missing_terms(&x, &y, &fit.model, &opts).unwrap_or_default();
     let optimization = match args.target {
         Some(t) => Some(optimise(args, &fit, &x, &y, t, ranges.clone())?),
         None => None,
@@ -245,6 +248,7 @@ pub fn analyse(args: &Args, text: &str) -> Result<String, Failure> {
                 "residual_df": fit.residual_df,
                 "curvature": fit.curvature,
                 "notes": fit.notes,
+                "missing_terms": missing,
             });
             serde_json::to_string_pretty(&j)
                 .map(|s| s + "\n")
@@ -252,6 +256,7 @@ pub fn analyse(args: &Args, text: &str) -> Result<String, Failure> {
         }
         Format::Human => {
             let mut s = human(args, &fit, removed.as_deref());
+            s += &human_missing(&missing);
             if let Some(o) = &optimization {
                 s += &human_optimization(args, o);
             }
@@ -330,6 +335,28 @@ fn human_optimization(args: &Args, o: &stats::Optimization) -> String {
 }
 
 /// A number in about four significant digits, as Design-Expert prints.
+/// The terms whose partial F-test is significant (p < 0.05), best first.
+fn human_missing(m: &[crate::diagnose::surface::TermProbe]) -> String {
+    let sig: Vec<_> = m.iter().filter(|t| t.p_value < 0.05).collect();
+    if sig.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("\nMissing terms (partial F-test of adding each to the model)\n");
+    for t in sig.iter().take(3) {
+        s += &format!(
+            "  {:<10} F = {:>10}  p = {:<10}  residual SS {} -> {}  adj R² {} -> {}\n",
+            t.term,
+            num(t.f),
+            pval(Some(t.p_value)),
+            num(t.rss_before),
+            num(t.rss_after),
+            opt(t.adj_r2_before),
+            opt(t.adj_r2_after)
+        );
+    }
+    s
+}
+
 fn num(v: f64) -> String {
     if v == 0.0 {
         return "0.0000".into();

@@ -3,9 +3,12 @@
 
 pub mod bench;
 pub mod check;
+pub mod compare;
 pub mod csv;
 pub mod design;
+pub mod diagnose;
 pub mod fit;
+pub mod history;
 pub mod plan;
 pub mod run;
 pub mod sim;
@@ -50,6 +53,12 @@ pub enum Command {
     Design(design::Args),
     /// Fit a response-surface model to a CSV of runs: ANOVA, fit statistics, coefficients, diagnostics
     Fit(fit::Args),
+    /// The calibrated model against every measurement: residuals, z, χ²/ν, plot
+    Compare(compare::Args),
+    /// Where the model fails, whether it is the parameters or the model, which effect is missing
+    Diagnose(diagnose::Args),
+    /// The misfit of a spec over its revisions
+    History(history::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -62,5 +71,8 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Design(a) => design::run(a),
         Command::Fit(a) => fit::run(a),
+        Command::Compare(a) => compare::run(a),
+        Command::Diagnose(a) => diagnose::run(a),
+        Command::History(a) => history::run(a),
     }
 }

@@ -72,7 +72,7 @@ pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Mesh
     Ok(meshes)
 }
 
-fn git_commit(dir: &Path) -> Option<String> {
+pub(crate) fn git_commit(dir: &Path) -> Option<String> {
     let out = std::process::Command::new("git")
         .arg("-C")
         .arg(dir)

@@ -42,7 +42,7 @@ pub struct Args {
 }
 
 /// `NAME=VALUE[UNIT]` → (name, SI value); a bare number is in `default_unit`.
-fn assignment(
+pub(crate) fn assignment(
     text: &str,
     unit_of: impl Fn(&str) -> Option<(Dim, String)>,
 ) -> Result<(String, f64), String> {

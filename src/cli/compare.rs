@@ -1,0 +1,379 @@
+//! `calib compare FILE`: the calibrated model at every measured condition against the
+//! measurements; also the setup shared with `calib diagnose` (point, store, simulations,
+//! history).
+
+use super::check::DiskFiles;
+use super::run::{git_commit, load, load_meshes};
+use super::sim::{assignment, display, write_atomic};
+use super::Format;
+use crate::check::Spec;
+use crate::diagnose::compare::Comparison;
+use crate::diagnose::history::Entry;
+use crate::diagnose::{self, plot, recalibrate, Sim};
+use crate::run::execute::Event;
+use crate::run::store::DirStore;
+use indexmap::IndexMap;
+use sha2::{Digest, Sha256};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Options shared by compare and diagnose.
+#[derive(clap::Args, Debug)]
+pub struct Common {
+    /// The spec
+    pub file: PathBuf,
+    /// A parameter value (unit of its range, or with a unit); wins over --from
+    #[arg(long = "set", value_name = "PARAM=VALUE")]
+    pub set: Vec<String>,
+    /// Take free parameters from a campaign's report.json (its optimise stage's best solution)
+    #[arg(long, value_name = "REPORT")]
+    pub from: Option<PathBuf>,
+    /// Replicate seeds per measured condition
+    #[arg(long, default_value_t = 3)]
+    pub replicates: usize,
+    /// Fidelity preset (default: the study's)
+    #[arg(long)]
+    pub fidelity: Option<String>,
+    /// Simulations at once (default: all cores)
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// The result store (default: .calib/ beside the spec)
+    #[arg(long)]
+    pub store: Option<PathBuf>,
+    /// Where the SVG plot goes (default: out/<spec name>/)
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t)]
+    pub format: Format,
+    /// No progress on stderr
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: Common,
+    /// Re-calibrate the free parameters against all measurements first (Levenberg–Marquardt)
+    #[arg(long)]
+    pub fit: bool,
+    /// Levenberg–Marquardt iterations of --fit
+    #[arg(long, default_value_t = 4)]
+    pub iterations: usize,
+}
+
+/// Everything a comparison needs, loaded.
+pub struct Setup {
+    pub spec: Spec,
+    pub source: String,
+    pub meshes: crate::run::builtin::Meshes,
+    pub store: DirStore,
+    pub point: IndexMap<String, f64>,
+    pub fidelity: String,
+    pub jobs: usize,
+    pub out: PathBuf,
+    pub dir: PathBuf,
+}
+
+pub fn err_exit(msg: impl std::fmt::Display, code: u8) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(code)
+}
+
+/// The optimum of a report.json: `stages[kind = optimise].solutions[0].factors`, in the
+/// units of each parameter's range.
+fn from_report(spec: &Spec, path: &Path) -> Result<Vec<(String, f64)>, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?;
+    let factors = v["stages"]
+        .as_array()
+        .and_then(|st| {
+            st.iter()
+                .rev()
+                .find(|s| s["kind"] == "optimise")
+                .and_then(|s| s["solutions"].get(0))
+                .and_then(|s| s["factors"].as_object())
+        })
+        .ok_or_else(|| format!("{}: no optimise stage with a solution", path.display()))?;
+    let mut out = Vec::new();
+    for (name, x) in factors {
+        let x = x
+            .as_f64()
+            .ok_or_else(|| format!("{}: factor `{name}` is not a number", path.display()))?;
+        if !spec.parameters.contains_key(name) {
+            return Err(format!(
+                "{}: factor `{name}` is not a parameter of this spec",
+                path.display()
+            ));
+        }
+        let (_, f) = crate::plan::parameter_unit(spec, name);
+        out.push((name.clone(), x * f));
+    }
+    Ok(out)
+}
+
+pub fn setup(c: &Common) -> Result<Setup, ExitCode> {
+    let (spec, source) = load(&c.file)?;
+    let meshes = load_meshes(&spec, &c.file)?;
+    if spec.measurements.is_empty() {
+        return Err(err_exit(
+            "the spec has no measurements: add `measure TEST.RESPONSE = VALUE ± SD` lines",
+            1,
+        ));
+    }
+    if c.replicates == 0 {
+        return Err(err_exit("--replicates must be at least 1", 1));
+    }
+    let fidelity = c
+        .fidelity
+        .clone()
+        .unwrap_or_else(|| spec.study.fidelity.clone());
+    if !spec.fidelities.contains_key(&fidelity) {
+        return Err(err_exit(format!("unknown fidelity `{fidelity}`"), 1));
+    }
+    let mut point = crate::run::default_point(&spec);
+    if let Some(r) = &c.from {
+        for (k, v) in from_report(&spec, r).map_err(|e| err_exit(e, 1))? {
+            point.insert(k, v);
+        }
+    }
+    for s in &c.set {
+        let (k, v) = assignment(s, |n| {
+            spec.parameters.get(n).map(|p| (p.dim, p.unit.clone()))
+        })
+        .map_err(|e| err_exit(e, 1))?;
+        let p = &spec.parameters[&k];
+        if !(p.low..=p.high).contains(&v) {
+            return Err(err_exit(
+                format!("`{s}` lies outside the range of `{k}`"),
+                1,
+            ));
+        }
+        point.insert(k, v);
+    }
+    let dir = DiskFiles::beside(&c.file).root;
+    let stem = c
+        .file
+        .file_stem()
+        .map_or("spec".to_string(), |s| s.to_string_lossy().to_string());
+    Ok(Setup {
+        store: DirStore {
+            root: c.store.clone().unwrap_or_else(|| dir.join(".calib")),
+        },
+        out: c
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("out").join(&stem)),
+        jobs: c
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        spec,
+        source,
+        meshes,
+        point,
+        fidelity,
+        dir,
+    })
+}
+
+/// Progress lines on stderr.
+pub fn progress(quiet: bool) -> impl Fn(Event) + Sync {
+    move |e: Event| {
+        if quiet {
+            return;
+        }
+        if let Event::StageStarted {
+            stage,
+            runs,
+            cached,
+        } = e
+        {
+            eprintln!("{stage}: {runs} runs ({cached} from the store)");
+        }
+    }
+}
+
+pub fn sim<'a>(s: &'a Setup, c: &Common, progress: &'a (dyn Fn(Event) + Sync)) -> Sim<'a> {
+    Sim {
+        store: &s.store,
+        meshes: &s.meshes,
+        workers: s.jobs,
+        fidelity: s.fidelity.clone(),
+        replicates: c.replicates,
+        progress,
+    }
+}
+
+/// Append the misfit to `<store>/history.jsonl`: one write of one line, then fsync.
+pub fn record(s: &Setup, c: &Comparison, kind: &str, file: &Path) -> Result<(), String> {
+    let hash: String = Sha256::digest(s.source.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let time = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let git = git_commit(if s.dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        &s.dir
+    });
+    let entry = Entry::of(c, kind, &file.display().to_string(), &hash, git, time);
+    let mut line = serde_json::to_string(&entry).map_err(|e| e.to_string())?;
+    line.push('\n');
+    std::fs::create_dir_all(&s.store.root)
+        .map_err(|e| format!("cannot create {}: {e}", s.store.root.display()))?;
+    let path = s.store.root.join("history.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+    f.write_all(line.as_bytes())
+        .and_then(|_| f.sync_all())
+        .map_err(|e| format!("cannot append to {}: {e}", path.display()))
+}
+
+/// (factor, unit) to display a response.
+pub fn response_unit(spec: &Spec, test: &str, response: &str) -> (f64, String) {
+    let dim = spec
+        .tests
+        .get(test)
+        .and_then(|t| t.responses.get(response))
+        .map(|r| r.dim());
+    let Some(dim) = dim else {
+        return (1.0, String::new());
+    };
+    let (unit, f) = crate::plan::analysis_unit(dim);
+    (1.0 / f, unit.to_string())
+}
+
+/// The comparison table for people.
+pub fn table(spec: &Spec, c: &Comparison) -> String {
+    let mut s = format!(
+        "{:<22} {:<28} {:>20} {:>20} {:>10} {:>7}  {}\n",
+        "measurement", "at", "measured ± u", "simulated ± sd", "residual", "z", "pass"
+    );
+    for r in &c.rows {
+        let dim = spec.tests[&r.test].responses[&r.response].dim();
+        let at =
+            r.at.iter()
+                .map(|(n, v)| {
+                    let d = spec.tests[&r.test].conditions[n].dim;
+                    format!("{n}={}", display(*v, d).replace(' ', ""))
+                })
+                .collect::<Vec<_>>()
+                .join(" ");
+        s.push_str(&format!(
+            "{:<22} {:<28} {:>20} {:>20} {:>10} {:>7.2}  {}{}\n",
+            format!("{}.{}", r.test, r.response),
+            at,
+            format!(
+                "{} ± {}",
+                display(r.measured, dim),
+                display(r.measured_u, dim).split(' ').next().unwrap_or("")
+            ),
+            format!(
+                "{} ± {}",
+                display(r.simulated, dim),
+                display(r.simulated_sd, dim).split(' ').next().unwrap_or("")
+            ),
+            display(r.residual, dim),
+            r.z,
+            if r.pass { "ok" } else { "FAIL" },
+            if r.floored {
+                " (no uncertainty: 1 % floor)"
+            } else {
+                ""
+            }
+        ));
+    }
+    s.push_str(&format!(
+        "\nχ² = {:.2} on ν = {} (χ²/ν = {:.2}, p = {:.3e}); RMS relative error {:.1} %; {} of {} outside |z| ≤ {}\n",
+        c.chi2,
+        c.nu,
+        c.chi2_nu,
+        c.p_value,
+        100.0 * c.rms_relative,
+        c.failures,
+        c.rows.len(),
+        diagnose::compare::PASS_Z
+    ));
+    s
+}
+
+pub fn write_plot(s: &Setup, c: &Comparison, name: &str) -> Result<PathBuf, String> {
+    let svg = plot::comparison(c, &|t, r| response_unit(&s.spec, t, r));
+    std::fs::create_dir_all(&s.out)
+        .map_err(|e| format!("cannot create {}: {e}", s.out.display()))?;
+    let path = s.out.join(name);
+    write_atomic(&path, svg.as_bytes())
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(path)
+}
+
+pub fn run(args: &Args) -> ExitCode {
+    let c = &args.common;
+    let s = match setup(c) {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
+    let prog = progress(c.quiet);
+    let sim = sim(&s, c, &prog);
+    let (cmp, kind) = if args.fit {
+        let free = crate::plan::free_parameters(&s.spec);
+        match recalibrate::refit(
+            &s.spec,
+            &s.point,
+            &free,
+            &sim,
+            args.iterations,
+            "calibrate",
+            None,
+        ) {
+            Ok(f) => (f.best, "calibrate"),
+            Err(e) => return err_exit(e, 1),
+        }
+    } else {
+        match diagnose::compare::compare(&s.spec, &s.point, &sim, 0) {
+            Ok(c) => (c, "compare"),
+            Err(e) => return err_exit(e, 1),
+        }
+    };
+    if let Err(e) = record(&s, &cmp, kind, &c.file) {
+        return err_exit(e, 2);
+    }
+    let plot = match write_plot(&s, &cmp, "compare.svg") {
+        Ok(p) => p,
+        Err(e) => return err_exit(e, 2),
+    };
+    match c.format {
+        Format::Json => match serde_json::to_string_pretty(&cmp) {
+            Ok(j) => println!("{j}"),
+            Err(e) => return err_exit(e, 2),
+        },
+        Format::Human => {
+            if args.fit {
+                let pts: Vec<String> = cmp
+                    .point
+                    .iter()
+                    .map(|(k, v)| {
+                        let (u, f) = crate::plan::parameter_unit(&s.spec, k);
+                        format!(
+                            "{k} = {:.4}{}{u}",
+                            v / f,
+                            if u.is_empty() { "" } else { " " }
+                        )
+                    })
+                    .collect();
+                println!("re-calibrated: {}\n", pts.join(", "));
+            }
+            print!("{}", table(&s.spec, &cmp));
+            println!("plot: {}", plot.display());
+        }
+    }
+    ExitCode::SUCCESS
+}

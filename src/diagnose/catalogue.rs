@@ -1,0 +1,394 @@
+//! Candidate physical effects. Each knows whether a spec already has it, how to switch it
+//! on in the typed spec (a new free parameter with a plausible range, or a fixed shape
+//! change where the language has no parameter for it), the exact lines a user adds to the
+//! spec, and the physics behind it. [`crate::diagnose::diagnose`] probes each applicable
+//! candidate with simulations and ranks them by the misfit they remove.
+
+use crate::check::{Contact, Interaction, Parameter, Rolling, Shape, Spec, Val};
+use crate::span::Span;
+use crate::units::Dim;
+use serde::Serialize;
+
+/// A candidate switched on in a copy of the spec.
+#[derive(Clone, Debug)]
+pub struct Applied {
+    pub effect: &'static str,
+    /// The new parameter's name, or a description of the fixed change ("aspect ratio 1.5").
+    pub parameter: String,
+    /// The new free parameter (its start value: the effect off, or the spec's old value).
+    pub new_parameter: Option<(String, f64)>,
+    pub spec: Spec,
+    /// The lines to add to the spec, or to put in place of the lines of the same item.
+    pub spec_lines: Vec<String>,
+    pub physics: &'static str,
+    /// The effect acts more on small particles (for the reading of a size trend).
+    pub size_dependent: bool,
+}
+
+/// A catalogue entry that does not apply to this spec, and why.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Skipped {
+    pub effect: &'static str,
+    pub reason: String,
+}
+
+/// Materials of the particle types.
+fn particle_materials(spec: &Spec) -> Vec<&str> {
+    spec.particles
+        .values()
+        .map(|p| p.material.as_str())
+        .collect()
+}
+
+fn particle_pair(spec: &Spec, i: &Interaction) -> bool {
+    let m = particle_materials(spec);
+    m.contains(&i.a.as_str()) && m.contains(&i.b.as_str())
+}
+
+fn wall_pair(spec: &Spec, i: &Interaction) -> bool {
+    let m = particle_materials(spec);
+    m.contains(&i.a.as_str()) != m.contains(&i.b.as_str())
+}
+
+/// An unused name starting from `base`.
+fn fresh_name(spec: &Spec, base: &str) -> String {
+    let taken = |n: &str| {
+        spec.parameters.contains_key(n)
+            || spec.materials.contains_key(n)
+            || spec.particles.contains_key(n)
+            || spec.tests.contains_key(n)
+    };
+    if !taken(base) {
+        return base.to_string();
+    }
+    (2..)
+        .map(|k| format!("{base}{k}"))
+        .find(|n| !taken(n))
+        .unwrap_or_default()
+}
+
+fn add_parameter(
+    spec: &mut Spec,
+    name: &str,
+    label: &str,
+    low: f64,
+    high: f64,
+    dim: Dim,
+    unit: &str,
+) {
+    spec.parameters.insert(
+        name.to_string(),
+        Parameter {
+            label: label.to_string(),
+            low,
+            high,
+            dim,
+            unit: unit.to_string(),
+            fixed: None,
+            used_by: Vec::new(),
+            span: Span::default(),
+        },
+    );
+}
+
+/// `0.3`, `1e-5`: shortest round-trip text.
+fn num(x: f64) -> String {
+    format!("{x}")
+}
+
+fn val(v: &Val, scale: f64, unit: &str) -> String {
+    match v {
+        Val::Fixed(x) if unit.is_empty() => num(*x / scale),
+        Val::Fixed(x) => format!("{} {unit}", num(*x / scale)),
+        Val::Param(p) | Val::Condition(p) => p.clone(),
+    }
+}
+
+/// The `contact` line of a contact model.
+pub fn contact_line(c: &Contact) -> String {
+    let mut s = "contact hertz_mindlin".to_string();
+    match c.rolling {
+        Some(Rolling::ConstantTorque) => s.push_str(" + rolling(constant_torque)"),
+        Some(Rolling::Epsd) => s.push_str(" + rolling(epsd)"),
+        None => {}
+    }
+    if c.jkr {
+        s.push_str(" + jkr");
+    }
+    s
+}
+
+/// The `interaction` line of a pair (surface energy in mJ/m², written only when set).
+pub fn interaction_line(i: &Interaction, contact: &Contact) -> String {
+    let mut s = format!(
+        "interaction {} ~ {} {{ restitution {}  static_friction {}",
+        i.a,
+        i.b,
+        val(&i.restitution, 1.0, ""),
+        val(&i.static_friction, 1.0, "")
+    );
+    if contact.rolling.is_some() && i.rolling_friction != Val::Fixed(0.0) {
+        s.push_str(&format!(
+            "  rolling_friction {}",
+            val(&i.rolling_friction, 1.0, "")
+        ));
+    }
+    if contact.jkr && i.surface_energy != Val::Fixed(0.0) {
+        s.push_str(&format!(
+            "  surface_energy {}",
+            val(&i.surface_energy, 1e-3, "mJ/m2")
+        ));
+    }
+    s.push_str(" }");
+    s
+}
+
+fn param_line(name: &str, label: &str, range: &str) -> String {
+    format!("parameter {name} \"{label}\" in {range}")
+}
+
+fn absent(v: &Val) -> bool {
+    *v == Val::Fixed(0.0)
+}
+
+fn jkr(spec: &Spec) -> Result<Applied, String> {
+    let pairs: Vec<usize> = (0..spec.interactions.len())
+        .filter(|&k| particle_pair(spec, &spec.interactions[k]))
+        .collect();
+    if spec.contact.jkr
+        && pairs
+            .iter()
+            .any(|&k| !absent(&spec.interactions[k].surface_energy))
+    {
+        return Err("the model has JKR cohesion already".into());
+    }
+    if pairs.is_empty() {
+        return Err("no particle–particle interaction".into());
+    }
+    let mut s = spec.clone();
+    let name = fresh_name(spec, "gamma");
+    let label = "particle-particle surface energy (JKR)";
+    add_parameter(&mut s, &name, label, 0.0, 0.5, Dim::SURFACE_ENERGY, "mJ/m2");
+    s.contact.jkr = true;
+    for &k in &pairs {
+        s.interactions[k].surface_energy = Val::Param(name.clone());
+        s.interactions[k].from_default = false;
+    }
+    let mut lines = vec![
+        contact_line(&s.contact),
+        param_line(&name, label, "0 .. 500 mJ/m2"),
+    ];
+    lines.extend(
+        pairs
+            .iter()
+            .map(|&k| interaction_line(&s.interactions[k], &s.contact)),
+    );
+    Ok(Applied {
+        effect: "jkr_cohesion",
+        parameter: name.clone(),
+        new_parameter: Some((name, 0.0)),
+        spec: s,
+        spec_lines: lines,
+        physics: "JKR cohesion: an adhesive pull-off force 1.5 π γ R* per contact against a weight ∝ R³, so its relative effect grows as 1/d² (Bond number ∝ γ/(ρ g d²)): heaps stand higher and steeper, most for the smallest particles",
+        size_dependent: true,
+    })
+}
+
+fn rolling(spec: &Spec) -> Result<Applied, String> {
+    let pairs: Vec<usize> = (0..spec.interactions.len())
+        .filter(|&k| particle_pair(spec, &spec.interactions[k]))
+        .collect();
+    if spec.contact.rolling.is_some()
+        && pairs
+            .iter()
+            .any(|&k| !absent(&spec.interactions[k].rolling_friction))
+    {
+        return Err("the model has rolling resistance already".into());
+    }
+    if pairs.is_empty() {
+        return Err("no particle–particle interaction".into());
+    }
+    let mut s = spec.clone();
+    let name = fresh_name(spec, "mu_roll");
+    let label = "particle-particle rolling friction";
+    add_parameter(&mut s, &name, label, 0.0, 0.3, Dim::NONE, "");
+    s.contact.rolling.get_or_insert(Rolling::ConstantTorque);
+    for &k in &pairs {
+        s.interactions[k].rolling_friction = Val::Param(name.clone());
+        s.interactions[k].from_default = false;
+    }
+    let mut lines = vec![
+        contact_line(&s.contact),
+        param_line(&name, label, "0 .. 0.3"),
+    ];
+    lines.extend(
+        pairs
+            .iter()
+            .map(|&k| interaction_line(&s.interactions[k], &s.contact)),
+    );
+    Ok(Applied {
+        effect: "rolling_resistance",
+        parameter: name.clone(),
+        new_parameter: Some((name, 0.0)),
+        spec: s,
+        spec_lines: lines,
+        physics: "rolling resistance: a torque against rolling (non-sphericity, surface roughness) that lets heaps of round grains stand steeper; the same for every particle size",
+        size_dependent: false,
+    })
+}
+
+fn wall_friction(spec: &Spec) -> Result<Applied, String> {
+    let pairs: Vec<usize> = (0..spec.interactions.len())
+        .filter(|&k| wall_pair(spec, &spec.interactions[k]))
+        .collect();
+    let fixed: Vec<usize> = pairs
+        .iter()
+        .copied()
+        .filter(|&k| matches!(spec.interactions[k].static_friction, Val::Fixed(_)))
+        .collect();
+    if pairs.is_empty() {
+        return Err("no particle–wall interaction".into());
+    }
+    if fixed.len() < pairs.len() {
+        return Err("particle–wall friction is a parameter already".into());
+    }
+    let old = spec.interactions[fixed[0]]
+        .static_friction
+        .fixed()
+        .unwrap_or(0.5);
+    let mut s = spec.clone();
+    let name = fresh_name(spec, "mu_wall");
+    let label = "particle-wall static friction";
+    add_parameter(&mut s, &name, label, 0.1, 0.9, Dim::NONE, "");
+    for &k in &fixed {
+        s.interactions[k].static_friction = Val::Param(name.clone());
+        s.interactions[k].from_default = false;
+    }
+    let mut lines = vec![param_line(&name, label, "0.1 .. 0.9")];
+    lines.extend(
+        fixed
+            .iter()
+            .map(|&k| interaction_line(&s.interactions[k], &s.contact)),
+    );
+    Ok(Applied {
+        effect: "wall_friction",
+        parameter: name.clone(),
+        new_parameter: Some((name, old.clamp(0.1, 0.9))),
+        spec: s,
+        spec_lines: lines,
+        physics: "particle–wall friction: how strongly the bodies (plate, container, funnel) hold the particles touching them; matters most where the walls are large against the bulk",
+        size_dependent: false,
+    })
+}
+
+/// Aspect ratio of the elongation probe: two-sphere cylinders 1.5 diameters long.
+pub const ELONGATION_ASPECT: f64 = 1.5;
+
+fn elongation(spec: &Spec) -> Result<Applied, String> {
+    if spec
+        .particles
+        .values()
+        .any(|p| !matches!(p.shape, Shape::Sphere { .. }))
+    {
+        return Err("the particles are not all spheres already".into());
+    }
+    let mut s = spec.clone();
+    let mut lines = Vec::new();
+    for (name, p) in s.particles.iter_mut() {
+        if let Shape::Sphere { radius } = p.shape {
+            let d = 2.0 * radius;
+            p.shape = Shape::Cylinder {
+                length: ELONGATION_ASPECT * d,
+                diameter: d,
+                spheres: 2,
+            };
+            lines.push(format!(
+                "particle {name} {{ material {}  shape cylinder(length {} mm, diameter {} mm, spheres 2) }}",
+                p.material,
+                num((ELONGATION_ASPECT * d * 1e3 * 1e6).round() / 1e6),
+                num((d * 1e3 * 1e6).round() / 1e6)
+            ));
+        }
+    }
+    Ok(Applied {
+        effect: "elongation",
+        parameter: format!("aspect ratio {ELONGATION_ASPECT} (two-sphere clumps; shapes take no parameter)"),
+        new_parameter: None,
+        spec: s,
+        spec_lines: lines,
+        physics: "particle elongation: interlocking multi-sphere particles resist rolling and pack looser; the same for every particle size",
+        size_dependent: false,
+    })
+}
+
+/// Relative size spread of the polydispersity probe: half the mass at 0.8 d, half at 1.2 d.
+pub const SPREAD: f64 = 0.2;
+
+fn polydispersity(spec: &Spec) -> Result<Applied, String> {
+    let mut s = spec.clone();
+    let mut lines = Vec::new();
+    for (tname, t) in s.tests.iter_mut() {
+        for (fname, f) in t.factories.iter_mut() {
+            let mut feeds = Vec::new();
+            for feed in &f.feeds {
+                let (Some(m), Some(r), Some(k)) =
+                    (feed.mass.fixed(), feed.rate.fixed(), feed.scale.fixed())
+                else {
+                    return Err(format!(
+                        "test `{tname}`: a feed's mass, rate or scale is a condition, and the language has no arithmetic to split it into size fractions"
+                    ));
+                };
+                for f in [1.0 - SPREAD, 1.0 + SPREAD] {
+                    let mut g = feed.clone();
+                    g.mass = Val::Fixed(m / 2.0);
+                    g.rate = Val::Fixed(r / 2.0);
+                    g.scale = Val::Fixed(k * f);
+                    lines.push(format!(
+                        "feed {}(mass {} g, rate {} g/s, scale {})   # in test {tname}, factory {fname}",
+                        g.particle,
+                        num(m / 2.0 * 1e3),
+                        num(r / 2.0 * 1e3),
+                        num(k * f)
+                    ));
+                    feeds.push(g);
+                }
+            }
+            f.feeds = feeds;
+        }
+    }
+    if lines.is_empty() {
+        return Err("no feed".into());
+    }
+    Ok(Applied {
+        effect: "polydispersity",
+        parameter: format!("size spread ±{} % (two fractions; sizes take no parameter)", SPREAD * 100.0),
+        new_parameter: None,
+        spec: s,
+        spec_lines: lines,
+        physics: "size polydispersity: small grains fill the gaps between large ones, so the packing is denser and heaps flatter or steeper depending on segregation",
+        size_dependent: false,
+    })
+}
+
+/// A catalogue entry: the effect switched on in a copy of the spec, or why it does not apply.
+type Probe = fn(&Spec) -> Result<Applied, String>;
+
+/// Every catalogue effect, applied to `spec` where it applies.
+pub fn candidates(spec: &Spec) -> (Vec<Applied>, Vec<Skipped>) {
+    let all: [(&'static str, Probe); 5] = [
+        ("rolling_resistance", rolling),
+        ("jkr_cohesion", jkr),
+        ("elongation", elongation),
+        ("polydispersity", polydispersity),
+        ("wall_friction", wall_friction),
+    ];
+    let mut applied = Vec::new();
+    let mut skipped = Vec::new();
+    for (effect, f) in all {
+        match f(spec) {
+            Ok(a) => applied.push(a),
+            Err(reason) => skipped.push(Skipped { effect, reason }),
+        }
+    }
+    (applied, skipped)
+}
