@@ -146,11 +146,10 @@ pub fn comparison(c: &Comparison, unit: &dyn Fn(&str, &str) -> (f64, String)) ->
                     y(v)
                 );
             }
+            // the first condition only: several overlap (the table has them all)
             let label =
-                r.at.iter()
-                    .map(|(n, v)| format!("{n}={}", fmt(*v)))
-                    .collect::<Vec<_>>()
-                    .join(" ");
+                r.at.first()
+                    .map_or(String::new(), |(n, v)| format!("{n} = {}", fmt(*v)));
             let _ = writeln!(
                 s,
                 r#"<text x="{x}" y="{}" font-size="9" text-anchor="middle">{}</text>"#,
