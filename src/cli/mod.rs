@@ -3,10 +3,13 @@
 
 pub mod bench;
 pub mod check;
+pub mod compare;
 pub mod csv;
 pub mod design;
+pub mod diagnose;
 pub mod fit;
 pub mod fmt;
+pub mod history;
 pub mod lsp;
 pub mod plan;
 pub mod progress;
@@ -107,6 +110,12 @@ pub enum Command {
     /// One run of a job list into a store: the task of a cluster job array
     #[command(hide = true)]
     Worker(worker::Args),
+    /// The calibrated model against every measurement: residuals, z, χ²/ν, plot
+    Compare(compare::Args),
+    /// Where the model fails, whether it is the parameters or the model, which effect is missing
+    Diagnose(diagnose::Args),
+    /// The misfit of a spec over its revisions
+    History(history::Args),
 }
 
 pub fn main() -> ExitCode {
@@ -122,5 +131,8 @@ pub fn main() -> ExitCode {
         Command::Fmt(a) => fmt::run(a),
         Command::Lsp(a) => lsp::run(a),
         Command::Worker(a) => worker::run(a),
+        Command::Compare(a) => compare::run(a),
+        Command::Diagnose(a) => diagnose::run(a),
+        Command::History(a) => history::run(a),
     }
 }

@@ -123,7 +123,7 @@ fn slurm(args: &Args, store: &Path) -> Result<Slurm, String> {
     })
 }
 
-fn git_commit(dir: &Path) -> Option<String> {
+pub(crate) fn git_commit(dir: &Path) -> Option<String> {
     let out = std::process::Command::new("git")
         .arg("-C")
         .arg(dir)
