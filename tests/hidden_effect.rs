@@ -7,8 +7,8 @@
 use calib::check::{check, Files};
 use calib::plan::run_seed;
 use calib::rng::SplitMix64;
-use calib::run::execute::{through_store, Job};
-use calib::run::store::{run_hash, MemoryStore};
+use calib::run::execute::{through_store, Job, LocalPool};
+use calib::run::store::MemoryStore;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -57,13 +57,7 @@ fn generate_measurements() {
                 "full",
             )
             .unwrap();
-            let hash = run_hash(&spec, &req, "");
-            jobs.push(Job {
-                req,
-                hash,
-                stage: "truth".into(),
-                occurrence: r,
-            });
+            jobs.push(Job::new(&spec, req, "truth", r));
         }
     }
     let store = MemoryStore::default();
@@ -71,7 +65,7 @@ fn generate_measurements() {
         &spec,
         &store,
         &Default::default(),
-        2,
+        &LocalPool { workers: 2 },
         "truth",
         &jobs,
         &|_| {},
