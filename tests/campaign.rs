@@ -1,7 +1,8 @@
 //! The campaign end to end: the reference study replayed from its own tables, the store
 //! surviving a kill, and reports independent of the job count.
 
-use calib::check::{check, Files};
+use calib::check::check;
+use calib::cli::check::DiskFiles;
 use calib::run::campaign::{self, Options, StageResult};
 use calib::run::store::{DirStore, MemoryStore, Store};
 use std::path::{Path, PathBuf};
@@ -11,19 +12,9 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-struct Dir(PathBuf);
-impl Files for Dir {
-    fn exists(&self, p: &str) -> bool {
-        self.0.join(p).is_file()
-    }
-    fn read(&self, p: &str) -> Option<String> {
-        std::fs::read_to_string(self.0.join(p)).ok()
-    }
-}
-
 fn load(path: &Path) -> calib::check::Spec {
     let text = std::fs::read_to_string(path).expect("spec");
-    let (spec, d) = check(&text, &Dir(path.parent().expect("dir").to_path_buf()));
+    let (spec, d) = check(&text, &DiskFiles::beside(path));
     spec.unwrap_or_else(|| panic!("{d:?}"))
 }
 

@@ -4,7 +4,8 @@
 //! five-fold, and `calib history` shows the fall. Reference: truth.calib, the generator of
 //! data/measurements.csv (JKR cohesion switched on); the method is not told which effect.
 
-use calib::check::{check, Files};
+use calib::check::check;
+use calib::cli::check::DiskFiles;
 use calib::plan::run_seed;
 use calib::rng::SplitMix64;
 use calib::run::execute::{through_store, Job, LocalPool};
@@ -14,16 +15,6 @@ use std::process::Command;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/hidden_effect")
-}
-
-struct Dir(PathBuf);
-impl Files for Dir {
-    fn exists(&self, p: &str) -> bool {
-        self.0.join(p).is_file()
-    }
-    fn read(&self, p: &str) -> Option<String> {
-        std::fs::read_to_string(self.0.join(p)).ok()
-    }
 }
 
 /// Lab repeats per condition, instrument noise (m) and its seed: see truth.calib.
@@ -36,7 +27,7 @@ const NOISE_SEED: u64 = 2026;
 #[ignore]
 fn generate_measurements() {
     let text = std::fs::read_to_string(root().join("truth.calib")).unwrap();
-    let (spec, d) = check(&text, &Dir(root()));
+    let (spec, d) = check(&text, &DiskFiles { root: root() });
     let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
     let test = &spec.tests["heap"];
     let names: Vec<String> = test.conditions.keys().cloned().collect();
