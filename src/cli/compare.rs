@@ -180,22 +180,6 @@ pub fn setup(c: &Common) -> Result<Setup, ExitCode> {
 }
 
 /// Progress lines on stderr.
-pub fn progress(quiet: bool) -> impl Fn(Event) + Sync {
-    move |e: Event| {
-        if quiet {
-            return;
-        }
-        if let Event::StageStarted {
-            stage,
-            runs,
-            cached,
-        } = e
-        {
-            eprintln!("{stage}: {runs} runs ({cached} from the store)");
-        }
-    }
-}
-
 pub fn sim<'a>(s: &'a Setup, c: &Common, progress: &'a (dyn Fn(Event) + Sync)) -> Sim<'a> {
     Sim {
         store: &s.store,
@@ -321,7 +305,8 @@ pub fn run(args: &Args) -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let prog = progress(c.quiet);
+    let bars = super::progress::Progress::new(c.quiet);
+    let prog = |e| bars.event(e);
     let sim = sim(&s, c, &prog);
     let (cmp, kind) = if args.fit {
         let free = crate::plan::free_parameters(&s.spec);

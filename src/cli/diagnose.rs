@@ -1,7 +1,7 @@
 //! `calib diagnose FILE`: where the model fails, whether re-fitting its parameters is
 //! enough, and which catalogue effect removes most of the misfit.
 
-use super::compare::{err_exit, progress, record, setup, sim, table, write_plot, Common};
+use super::compare::{err_exit, record, setup, sim, table, write_plot, Common};
 use super::Format;
 use crate::diagnose;
 use std::process::ExitCode;
@@ -21,7 +21,8 @@ pub fn run(args: &Args) -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let prog = progress(c.quiet);
+    let bars = super::progress::Progress::new(c.quiet);
+    let prog = |e| bars.event(e);
     let sim = sim(&s, c, &prog);
     let d = match diagnose::diagnose(&s.spec, &s.point, &sim, args.iterations) {
         Ok(d) => d,
