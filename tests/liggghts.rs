@@ -205,7 +205,7 @@ fn liggghts_installed() -> bool {
 
 /// The acceptance test: the same small pour (2005 beads of 2 mm, Hertz–Mindlin,
 /// friction 0.5, CDT rolling friction 0.15, through a funnel onto a 44 mm plate) on both
-/// engines; the mean repose angle over the same seeds agrees within 2 degrees.
+/// engines; the mean repose angle over the same six seeds agrees within 2 degrees.
 #[test]
 fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
     if !liggghts_installed() {
@@ -220,7 +220,10 @@ fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
     }
     let builtin_spec = checked(&pour_text(), &Default::default());
     let lig_spec = checked(&pour_text(), &on_liggghts(1));
-    let seeds = [3u64, 4];
+    // Six seeds: piles of this size spread ±2.5° from seed to seed on either engine, so the
+    // mean of two per engine was a coin toss against 2°; six bring the difference's sd to
+    // about 1.2°. (Seeds 3, 4 alone: r1 −1.04°, r2 +2.11°; seeds 3..=8 on r2: +0.14°.)
+    let seeds = [3u64, 4, 5, 6, 7, 8];
     let req = |seed| run::request(&builtin_spec, "pour", &[], &[], seed, "full").expect("request");
     // The engines side by side (LIGGGHTS is another process): wall time ≈ the slower one.
     let (b, l) = std::thread::scope(|s| {
