@@ -1,12 +1,9 @@
 //! `calib sim FILE`: run one simulation of a spec's test and print its responses.
 
-use super::check::DiskFiles;
 use super::Format;
-use crate::check::{self, Spec};
-use crate::diagnostics::render;
+use crate::check;
 use crate::run::{self, builtin, liggghts};
 use crate::units::{parse_unit, Dim};
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -81,23 +78,6 @@ pub(crate) fn assignment(
     Ok((name.to_string(), x * factor))
 }
 
-fn load(path: &PathBuf, opts: &check::Options) -> Result<Spec, ExitCode> {
-    let source = std::fs::read_to_string(path).map_err(|e| {
-        eprintln!("error: cannot read {}: {e}", path.display());
-        ExitCode::from(2)
-    })?;
-    let (spec, diags) = check::check_with(&source, &DiskFiles::beside(path), opts);
-    let name = path.display().to_string();
-    if diags.has_errors() {
-        let color = std::io::stderr().is_terminal();
-        eprint!(
-            "{}",
-            render::to_terminal(&name, &source, &diags.into_sorted(), color)
-        );
-    }
-    spec.ok_or(ExitCode::from(1))
-}
-
 /// A response value for people: angles in degrees, lengths in mm, masses in g.
 pub fn display(v: f64, dim: Dim) -> String {
     match dim {
@@ -112,8 +92,8 @@ pub fn display(v: f64, dim: Dim) -> String {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let spec = match load(&args.file, &args.engine.check_options()) {
-        Ok(s) => s,
+    let spec = match super::run::load(&args.file, &args.engine.check_options()) {
+        Ok((s, _)) => s,
         Err(code) => return code,
     };
     let Some(test) = args
@@ -164,20 +144,10 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let mut meshes = builtin::Meshes::new();
-    for b in t.bodies.values() {
-        if let check::BodyShape::Mesh { path, .. } = &b.shape {
-            match std::fs::read(DiskFiles::beside(&args.file).root.join(path)) {
-                Ok(bytes) => {
-                    meshes.insert(path.clone(), bytes);
-                }
-                Err(e) => {
-                    eprintln!("error: cannot read mesh {path}: {e}");
-                    return ExitCode::from(2);
-                }
-            }
-        }
-    }
+    let meshes = match super::run::load_meshes(&spec, &args.file) {
+        Ok(m) => m,
+        Err(code) => return code,
+    };
     let engine = match &t.backend {
         check::Backend::Liggghts(l) => format!("LIGGGHTS, {} process(es)", l.processes),
         _ => format!("{} thread(s)", args.threads.max(1)),
