@@ -334,7 +334,10 @@ fn cells(toks: &[Tok], align_values: bool) -> Cells {
             continue;
         }
         let split = match t.align {
-            _ if k == 0 => None,
+            // A call's `(` stays on its name, even where the grammar read the name as
+            // a property key whose value column is aligned (`lackett_burman(...)` on a
+            // line of its own after `screen p`).
+            _ if k == 0 || t.touches_call() => None,
             Some(Align::Head) => Some(1),
             Some(Align::Prop) if toks[k - 1].text != "{" => Some(2),
             Some(Align::Value) if k == 1 && align_values => Some(1),
@@ -480,6 +483,17 @@ mod tests {
             fmt(src),
             "test t {\n  body b plane() { material steel  at (0, 0, 1) mm }\n}\n"
         );
+    }
+
+    /// Found by tests/fmt.rs's proptest: a newline inserted inside `plackett_burman` left
+    /// `lackett_burman(...)` at the head of a line in an aligned block, and the padding
+    /// went between the name and its `(` (the formatter then refused its own output).
+    #[test]
+    fn a_call_at_the_head_of_an_aligned_line_keeps_its_touch() {
+        let src = "design {\n  screen   p\nlackett_burman(runs 20)\n  optimise target(t.r)\n}\n";
+        let out = fmt(src);
+        assert!(out.contains("lackett_burman(runs 20)"), "{out}");
+        assert_eq!(fmt(&out), out);
     }
 
     #[test]
