@@ -5,6 +5,7 @@
 //! [`dem`] engine) → [`doe`] and [`stats`] (designs, regression, ANOVA, optimisation).
 //! Only [`cli`] touches files.
 #![deny(unsafe_code)]
+pub mod calibrate;
 pub mod check;
 pub mod cli;
 pub mod dem;

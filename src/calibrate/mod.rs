@@ -1,0 +1,631 @@
+//! Sequential, noise-aware calibration to measured targets: the one calibrator of the
+//! tool (the `calibrate` design stage, the classic chain's follow-up after a failed
+//! verification, `calib compare --fit` and `calib diagnose`'s re-fits).
+//!
+//! The factors are coded to the box [−1, 1]^d. Each target (one response at one measured
+//! condition) gets a Gaussian-process surrogate ([`gp`]) whose run-to-run noise is
+//! estimated from the data, replicates included. After a seeded space-filling start (a
+//! maximin Latin hypercube), every round either
+//! - **verifies**: when the surrogates give a point a probability ≥ `verify_probability`
+//!   that `replicates` fresh runs there pass every target, those runs are made and tested
+//!   ([`verify`]); a pass ends the search, a failure feeds its runs back and it goes on; or
+//! - **searches**: a batch of `batch` points, each maximising the expected improvement of
+//!   the misfit χ² = Σ ((f − y)/band)² over the best point so far, the batch made diverse
+//!   by conditioning the surrogates on each chosen point's predicted value ("kriging
+//!   believer").
+//!
+//! When the budget leaves room for one verification only, it is made at the most
+//! promising point; a budget spent without a pass ends with the best point and the reason.
+//! Pure: the simulations are behind [`Evaluator`]; no I/O, no threads, no clock: the same
+//! data give the same proposals on any machine.
+
+pub mod acquisition;
+pub mod gp;
+pub mod lbfgs;
+
+use acquisition::View;
+use gp::Gp;
+use serde::Serialize;
+
+/// One measured target: a response (at one test condition) and its measured value.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Target {
+    pub label: String,
+    /// The measured value (analysis units).
+    pub value: f64,
+    /// Standard uncertainty of the measured value (sd/√n; 0 when not given).
+    pub u: f64,
+}
+
+/// What to calibrate: the factor names (coded box [−1, 1] each) and the targets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Problem {
+    pub factors: Vec<String>,
+    pub targets: Vec<Target>,
+}
+
+/// Why a point is run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Purpose {
+    /// Given beforehand (an earlier stage's runs), not run by the calibrator.
+    Prior,
+    Initial,
+    Search,
+    Verify,
+}
+
+/// A point to run, coded.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Proposal {
+    pub coded: Vec<f64>,
+    pub purpose: Purpose,
+}
+
+/// Runs proposals: one simulated value per target for each (a single noisy run each,
+/// independent seeds for repeated points). An error stops the calibration.
+pub trait Evaluator {
+    fn evaluate(&mut self, batch: &[Proposal]) -> Result<Vec<Vec<f64>>, String>;
+}
+
+impl<F: FnMut(&[Proposal]) -> Result<Vec<Vec<f64>>, String>> Evaluator for F {
+    fn evaluate(&mut self, batch: &[Proposal]) -> Result<Vec<Vec<f64>>, String> {
+        self(batch)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// Most runs the calibrator may make (prior runs not counted).
+    pub budget: usize,
+    /// Space-filling runs first (0: none when there are prior runs, else the default
+    /// d + 2, at least 4).
+    pub initial: usize,
+    /// Search points per round (run in parallel).
+    pub batch: usize,
+    /// Replicate runs of a verification.
+    pub replicates: usize,
+    /// Relative tolerance of a verification (0.05 = 5 %); `None`: the measurement's
+    /// uncertainty alone.
+    pub tolerance: Option<f64>,
+    /// Level of the verification's test against the measurement's uncertainty.
+    pub alpha: f64,
+    /// Verify a point once the surrogates give it at least this probability to pass.
+    pub verify_probability: f64,
+    pub seed: u64,
+    /// Runs already made (an earlier stage): coded point and one value per target.
+    pub prior: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            budget: 40,
+            initial: 0,
+            batch: 2,
+            replicates: 3,
+            tolerance: Some(0.05),
+            alpha: 0.05,
+            verify_probability: 0.5,
+            seed: 1,
+            prior: Vec::new(),
+        }
+    }
+}
+
+/// One target of a verification.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TargetCheck {
+    pub label: String,
+    pub target: f64,
+    pub runs: Vec<f64>,
+    pub mean: f64,
+    /// |mean − target| / |target|, percent.
+    pub relative_error_percent: f64,
+    /// Half-width the mean had to lie within: min(tolerance·|y|, t·√(u² + s²/R)).
+    pub band: f64,
+    /// The run-to-run sd used (the surrogate's noise estimate).
+    pub noise_sd: f64,
+    pub within_tolerance: bool,
+    /// The mean is consistent with the measurement within its uncertainty (t-test).
+    pub consistent: bool,
+    pub passed: bool,
+}
+
+/// One verification: replicate runs at one point.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Verification {
+    pub coded: Vec<f64>,
+    /// The surrogates' probability that it would pass, before it was run.
+    pub predicted_probability: f64,
+    pub targets: Vec<TargetCheck>,
+    pub passed: bool,
+}
+
+/// The solution set: where the surrogates say every target is met.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SolutionSet {
+    /// Share of the box (uniform samples) with pass probability ≥ 0.5.
+    pub fraction: f64,
+    pub samples: usize,
+    /// Coded [min, max] of each factor over those samples (`None` when there are none).
+    pub ranges: Vec<Option<[f64; 2]>>,
+    /// 2-D slices through the final point, for the most important pairs of factors.
+    pub slices: Vec<Slice>,
+}
+
+/// Pass probability on a grid over two factors, the others at the final point.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Slice {
+    pub factors: [usize; 2],
+    /// Grid coordinates (coded), the same for both axes.
+    pub grid: Vec<f64>,
+    /// probability[i][j] at (grid[i] for factor 0, grid[j] for factor 1).
+    pub probability: Vec<Vec<f64>>,
+}
+
+/// One run of the calibration, in order.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Run {
+    pub coded: Vec<f64>,
+    pub purpose: Purpose,
+    pub round: usize,
+    pub values: Vec<f64>,
+}
+
+/// What a calibration found.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Calibration {
+    pub runs_used: usize,
+    pub budget: usize,
+    pub verified: bool,
+    /// The verified point, else the most promising one (coded).
+    pub point: Vec<f64>,
+    /// Surrogate means at `point`, per target.
+    pub predicted: Vec<f64>,
+    /// Pass probability of `point` under the final surrogates.
+    pub probability: f64,
+    pub reason: String,
+    pub verifications: Vec<Verification>,
+    pub runs: Vec<Run>,
+    /// Run-to-run sd per target, from the final surrogates.
+    pub noise_sd: Vec<f64>,
+    /// Pure-error sd per target from replicated points, with its degrees of freedom.
+    pub pure_error: Vec<Option<(f64, usize)>>,
+    /// Share of the variance of each target's surrogate mean over the box due to each
+    /// factor alone (first-order, main effects), the largest over targets.
+    pub importance: Vec<f64>,
+    pub solution_set: SolutionSet,
+}
+
+/// A standard normal draw (Box–Muller on two uniforms).
+pub fn normal(rng: &mut crate::rng::SplitMix64) -> f64 {
+    let u1 = 1.0 - rng.next_f64(); // (0, 1]
+    let u2 = rng.next_f64();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+struct State<'a> {
+    problem: &'a Problem,
+    opts: &'a Options,
+    runs: Vec<Run>,
+    used: usize,
+    round: usize,
+}
+
+impl State<'_> {
+    fn run(
+        &mut self,
+        e: &mut dyn Evaluator,
+        batch: Vec<Proposal>,
+    ) -> Result<Vec<Vec<f64>>, String> {
+        let ys = e.evaluate(&batch)?;
+        if ys.len() != batch.len() || ys.iter().any(|r| r.len() != self.problem.targets.len()) {
+            return Err("the simulations returned the wrong number of values".into());
+        }
+        if ys.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("a simulation returned a non-finite value".into());
+        }
+        self.round += 1;
+        for (p, y) in batch.into_iter().zip(&ys) {
+            self.used += usize::from(p.purpose != Purpose::Prior);
+            self.runs.push(Run {
+                coded: p.coded,
+                purpose: p.purpose,
+                round: self.round,
+                values: y.clone(),
+            });
+        }
+        Ok(ys)
+    }
+
+    fn surrogates(&self) -> Result<Vec<Gp>, String> {
+        let x: Vec<Vec<f64>> = self.runs.iter().map(|r| r.coded.clone()).collect();
+        (0..self.problem.targets.len())
+            .map(|k| {
+                let y: Vec<f64> = self.runs.iter().map(|r| r.values[k]).collect();
+                Gp::fit(&x, &y).map_err(|e| format!("{}: {e}", self.problem.targets[k].label))
+            })
+            .collect()
+    }
+
+    /// Verification half-bands and the variance of a verifying mean, per target.
+    fn bands(&self, gps: &[Gp]) -> (Vec<f64>, Vec<f64>) {
+        let r = self.opts.replicates.max(1) as f64;
+        let t = self.t_quantile();
+        self.problem
+            .targets
+            .iter()
+            .zip(gps)
+            .map(|(tg, g)| {
+                let mv = g.noise_sd().powi(2) / r;
+                let stat = t * (tg.u * tg.u + mv).sqrt();
+                let band = match self.opts.tolerance {
+                    Some(tol) => (tol * tg.value.abs()).min(stat),
+                    None => stat,
+                };
+                (band.max(1e-12), mv)
+            })
+            .unzip()
+    }
+
+    fn t_quantile(&self) -> f64 {
+        let df = self
+            .runs
+            .len()
+            .saturating_sub(self.problem.factors.len() + 2)
+            .max(1);
+        crate::stats::dist::t_quantile_upper(self.opts.alpha / 2.0, df as f64).unwrap_or(1.96)
+    }
+}
+
+/// Calibrate `problem` by running `evaluator`'s simulations, within `opts.budget` runs.
+pub fn calibrate(
+    problem: &Problem,
+    evaluator: &mut dyn Evaluator,
+    opts: &Options,
+) -> Result<Calibration, String> {
+    let d = problem.factors.len();
+    if d == 0 {
+        return Err("there is no free factor to calibrate".into());
+    }
+    if problem.targets.is_empty() {
+        return Err("there is no measured target to calibrate to".into());
+    }
+    if opts.replicates == 0 || opts.batch == 0 {
+        return Err("a calibration needs at least one replicate and a batch of one".into());
+    }
+    let mut st = State {
+        problem,
+        opts,
+        runs: Vec::new(),
+        used: 0,
+        round: 0,
+    };
+    for (c, y) in &opts.prior {
+        if c.len() != d || y.len() != problem.targets.len() {
+            return Err("a prior run has the wrong number of factors or values".into());
+        }
+        st.runs.push(Run {
+            coded: c.clone(),
+            purpose: Purpose::Prior,
+            round: 0,
+            values: y.clone(),
+        });
+    }
+    let initial = match (opts.initial, opts.prior.is_empty()) {
+        (0, false) => 0,
+        (0, true) => (d + 2).max(4),
+        (m, _) => m,
+    };
+    let initial = initial.min(opts.budget.saturating_sub(opts.replicates));
+    if st.runs.len() + initial < 2 {
+        return Err(format!(
+            "a budget of {} runs leaves no room for a start design and a verification of {} runs",
+            opts.budget, opts.replicates
+        ));
+    }
+    if initial > 0 {
+        let lhs = if initial >= 2 {
+            crate::doe::latin_hypercube(d, initial, opts.seed)
+                .map_err(|e| e.to_string())?
+                .runs
+        } else {
+            vec![vec![0.0; d]]
+        };
+        let batch = lhs
+            .into_iter()
+            .map(|coded| Proposal {
+                coded,
+                purpose: Purpose::Initial,
+            })
+            .collect();
+        st.run(evaluator, batch)?;
+    }
+    let mut verifications: Vec<Verification> = Vec::new();
+    let draws = acquisition::normal_draws(64, problem.targets.len(), opts.seed ^ 0xD1B5);
+    let reason;
+    loop {
+        let gps = st.surrogates()?;
+        let (bands, mean_var) = st.bands(&gps);
+        let view = View {
+            gps: &gps,
+            targets: &problem.targets,
+            bands: &bands,
+            mean_var: &mean_var,
+        };
+        let anchors: Vec<Vec<f64>> = st.runs.iter().map(|r| r.coded.clone()).collect();
+        let seed = crate::rng::mix(opts.seed, st.round as u64);
+        let (mut xv, lp) = acquisition::maximise(&|p| view.log_pass(p), d, &anchors, seed);
+        let left = opts.budget.saturating_sub(st.used);
+        let must = left < opts.replicates + opts.batch.min(left);
+        if left < opts.replicates {
+            reason = format!(
+                "the budget of {} runs is spent without a verified point ({} verification(s) failed)",
+                opts.budget,
+                verifications.len()
+            );
+            break;
+        }
+        if must && lp < 0.01f64.ln() {
+            // a last verification where no point is likely to pass: at the best compromise
+            xv = acquisition::maximise(&|p| -view.misfit_of_mean(p), d, &anchors, seed).0;
+        }
+        if lp.exp() >= opts.verify_probability || must {
+            let batch: Vec<Proposal> = (0..opts.replicates)
+                .map(|_| Proposal {
+                    coded: xv.clone(),
+                    purpose: Purpose::Verify,
+                })
+                .collect();
+            let ys = st.run(evaluator, batch)?;
+            let v = verify(problem, opts, &gps, &xv, lp.exp(), &ys, st.t_quantile());
+            let passed = v.passed;
+            verifications.push(v);
+            if passed {
+                reason = format!(
+                    "verified after {} runs: the mean of {} runs meets every target",
+                    st.used, opts.replicates
+                );
+                break;
+            }
+            continue;
+        }
+        // a search round
+        let best = st
+            .runs
+            .iter()
+            .map(|r| view.misfit_of_mean(&r.coded))
+            .fold(f64::INFINITY, f64::min);
+        let b = opts.batch.min(left - opts.replicates);
+        let mut fantasy: Vec<Gp> = gps.clone();
+        let mut batch = Vec::new();
+        for j in 0..b {
+            let fview = View {
+                gps: &fantasy,
+                targets: &problem.targets,
+                bands: &bands,
+                mean_var: &mean_var,
+            };
+            let s = crate::rng::mix(seed, 1 + j as u64);
+            let (p, _) = acquisition::maximise(
+                &|p| fview.expected_improvement(p, best, &draws),
+                d,
+                &anchors,
+                s,
+            );
+            let means: Vec<f64> = fview.predict(&p).iter().map(|pr| pr.mean).collect();
+            fantasy = fantasy
+                .iter()
+                .zip(&means)
+                .map(|(g, m)| g.conditioned(std::slice::from_ref(&p), &[*m]))
+                .collect::<Result<_, _>>()?;
+            batch.push(Proposal {
+                coded: p,
+                purpose: Purpose::Search,
+            });
+        }
+        st.run(evaluator, batch)?;
+    }
+    let gps = st.surrogates()?;
+    let (bands, mean_var) = st.bands(&gps);
+    let view = View {
+        gps: &gps,
+        targets: &problem.targets,
+        bands: &bands,
+        mean_var: &mean_var,
+    };
+    let verified = verifications.last().is_some_and(|v| v.passed);
+    let point = match verifications.last() {
+        Some(v) if v.passed => v.coded.clone(),
+        _ => {
+            // unverified: the best compromise of the final surrogates' means
+            let anchors: Vec<Vec<f64>> = st.runs.iter().map(|r| r.coded.clone()).collect();
+            acquisition::maximise(&|x| -view.misfit_of_mean(x), d, &anchors, opts.seed ^ 0xF1).0
+        }
+    };
+    let x: Vec<Vec<f64>> = st.runs.iter().map(|r| r.coded.clone()).collect();
+    let pure_error = (0..problem.targets.len())
+        .map(|k| {
+            let y: Vec<f64> = st.runs.iter().map(|r| r.values[k]).collect();
+            gp::pure_error(&x, &y)
+        })
+        .collect();
+    let importance = importance(&gps, d, opts.seed);
+    let solution_set = solution_set(&view, d, &point, &importance, opts.seed);
+    Ok(Calibration {
+        runs_used: st.used,
+        budget: opts.budget,
+        verified,
+        predicted: view.predict(&point).iter().map(|p| p.mean).collect(),
+        probability: view.log_pass(&point).exp(),
+        point,
+        reason,
+        verifications,
+        runs: st.runs,
+        noise_sd: gps.iter().map(Gp::noise_sd).collect(),
+        pure_error,
+        importance,
+        solution_set,
+    })
+}
+
+/// Test the replicate runs `ys` at `p` against every target.
+fn verify(
+    problem: &Problem,
+    opts: &Options,
+    gps: &[Gp],
+    p: &[f64],
+    predicted_probability: f64,
+    ys: &[Vec<f64>],
+    t: f64,
+) -> Verification {
+    let r = ys.len() as f64;
+    let targets: Vec<TargetCheck> = problem
+        .targets
+        .iter()
+        .enumerate()
+        .map(|(k, tg)| {
+            let runs: Vec<f64> = ys.iter().map(|y| y[k]).collect();
+            let mean = runs.iter().sum::<f64>() / r;
+            let noise_sd = gps[k].noise_sd();
+            let stat = t * (tg.u * tg.u + noise_sd * noise_sd / r).sqrt();
+            let err = (mean - tg.value).abs();
+            let within_tolerance = opts.tolerance.is_none_or(|tol| err <= tol * tg.value.abs());
+            let consistent = err <= stat;
+            let band = match opts.tolerance {
+                Some(tol) => (tol * tg.value.abs()).min(stat),
+                None => stat,
+            };
+            TargetCheck {
+                label: tg.label.clone(),
+                target: tg.value,
+                runs,
+                mean,
+                relative_error_percent: if tg.value != 0.0 {
+                    100.0 * err / tg.value.abs()
+                } else {
+                    0.0
+                },
+                band,
+                noise_sd,
+                within_tolerance,
+                consistent,
+                passed: within_tolerance && consistent,
+            }
+        })
+        .collect();
+    Verification {
+        coded: p.to_vec(),
+        predicted_probability,
+        passed: targets.iter().all(|t| t.passed),
+        targets,
+    }
+}
+
+/// First-order (main-effect) variance shares of each factor in each surrogate's mean
+/// over the box, the largest over the surrogates: for factor i, the variance over 9
+/// levels of x_i of the mean over 64 shared samples of the other factors, divided by the
+/// variance over all samples.
+fn importance(gps: &[Gp], d: usize, seed: u64) -> Vec<f64> {
+    let mut rng = crate::rng::SplitMix64::new(seed ^ 0x1A2B);
+    let base: Vec<Vec<f64>> = (0..64)
+        .map(|_| (0..d).map(|_| rng.range(-1.0, 1.0)).collect())
+        .collect();
+    let levels: Vec<f64> = (0..9).map(|i| -1.0 + 0.25 * i as f64).collect();
+    let mut out = vec![0.0f64; d];
+    for g in gps {
+        let all: Vec<f64> = base.iter().map(|p| g.predict(p).mean).collect();
+        let total = variance(&all);
+        if total <= 0.0 {
+            continue;
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            let means: Vec<f64> = levels
+                .iter()
+                .map(|l| {
+                    base.iter()
+                        .map(|p| {
+                            let mut q = p.clone();
+                            q[i] = *l;
+                            g.predict(&q).mean
+                        })
+                        .sum::<f64>()
+                        / base.len() as f64
+                })
+                .collect();
+            *o = o.max((variance(&means) / total).min(1.0));
+        }
+    }
+    out
+}
+
+fn variance(v: &[f64]) -> f64 {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
+}
+
+/// Where the final surrogates say every target is met (pass probability ≥ 0.5).
+fn solution_set(
+    view: &View,
+    d: usize,
+    point: &[f64],
+    importance: &[f64],
+    seed: u64,
+) -> SolutionSet {
+    let mut rng = crate::rng::SplitMix64::new(seed ^ 0x5EED);
+    let samples = 4096;
+    let mut ranges: Vec<Option<[f64; 2]>> = vec![None; d];
+    let mut hits = 0usize;
+    for _ in 0..samples {
+        let p: Vec<f64> = (0..d).map(|_| rng.range(-1.0, 1.0)).collect();
+        if view.log_pass(&p) >= 0.5f64.ln() {
+            hits += 1;
+            for (r, v) in ranges.iter_mut().zip(&p) {
+                *r = Some(match r {
+                    None => [*v, *v],
+                    Some([lo, hi]) => [lo.min(*v), hi.max(*v)],
+                });
+            }
+        }
+    }
+    // slices over the pairs of the three most important factors
+    let mut order: Vec<usize> = (0..d).collect();
+    order.sort_by(|a, b| importance[*b].total_cmp(&importance[*a]).then(a.cmp(b)));
+    let top: Vec<usize> = order.into_iter().take(3).collect();
+    let grid: Vec<f64> = (0..21).map(|i| -1.0 + 0.1 * i as f64).collect();
+    let mut slices = Vec::new();
+    for a in 0..top.len() {
+        for b in a + 1..top.len() {
+            let (i, j) = (top[a].min(top[b]), top[a].max(top[b]));
+            let probability = grid
+                .iter()
+                .map(|gi| {
+                    grid.iter()
+                        .map(|gj| {
+                            let mut q = point.to_vec();
+                            q[i] = *gi;
+                            q[j] = *gj;
+                            view.log_pass(&q).exp()
+                        })
+                        .collect()
+                })
+                .collect();
+            slices.push(Slice {
+                factors: [i, j],
+                grid: grid.clone(),
+                probability,
+            });
+        }
+    }
+    SolutionSet {
+        fraction: hits as f64 / samples as f64,
+        samples,
+        ranges,
+        slices,
+    }
+}
+
+#[cfg(test)]
+mod tests;
