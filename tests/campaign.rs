@@ -125,6 +125,7 @@ fn replay_reproduces_the_study() {
                 }
             }
             StageResult::Verify { .. } => kinds.push("verify"),
+            StageResult::Calibrate(_) => kinds.push("calibrate"),
         }
     }
     assert_eq!(kinds, ["screen", "climb", "surface", "optimise"]);

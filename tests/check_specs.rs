@@ -337,6 +337,7 @@ fn values_arrive_in_si() {
         Some(Stage::Verify {
             replicates,
             tolerance,
+            ..
         }) => {
             assert_eq!(*replicates, 3);
             assert_eq!(*tolerance, 0.05, "5 %");

@@ -254,7 +254,14 @@ impl Checker<'_> {
                     .help("merge the stages into one block"),
             );
         }
-        const ORDER: [&str; 5] = ["screen", "climb", "surface", "optimise", "verify"];
+        const ORDER: [&str; 6] = [
+            "screen",
+            "climb",
+            "surface",
+            "optimise",
+            "calibrate",
+            "verify",
+        ];
         // Free parameters as declared: one with an error in its range is still a factor, so
         // the design's factor counts do not echo that error.
         let free: Vec<String> = self
@@ -290,7 +297,9 @@ impl Checker<'_> {
                 .label("not a stage");
                 d = match did_you_mean(key, ORDER) {
                     Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help("stages, in order: screen, climb, surface, optimise, verify"),
+                    None => d.help(
+                        "stages, in order: screen, climb, surface, optimise, calibrate, verify",
+                    ),
                 };
                 self.err(d);
                 continue;
@@ -317,7 +326,7 @@ impl Checker<'_> {
                         )
                         .label("out of order")
                         .also(span, "later stage given first")
-                        .help("stages run in order: screen, climb, surface, optimise, verify"),
+                        .help("stages run in order: screen, climb, surface, optimise, calibrate, verify"),
                     );
                     continue;
                 }
@@ -337,6 +346,9 @@ impl Checker<'_> {
                     &declared_measures,
                     &prior,
                 ),
+                "calibrate" => {
+                    self.calibrate(&p.value, params, !declared_measures.is_empty(), &prior)
+                }
                 _ => self.verify(&p.value, &prior),
             };
             if let Some(s) = stage {
@@ -818,9 +830,70 @@ impl Checker<'_> {
         Some(Stage::Optimise { goals })
     }
 
+    fn calibrate(
+        &mut self,
+        v: &ast::Value,
+        params: &IndexMap<String, Parameter>,
+        measured: bool,
+        prior: &[&str],
+    ) -> Option<Stage> {
+        let c = self.stage_call(v, "calibrate", &["bayesian"], "bayesian(budget 30)")?;
+        self.args_only(c, &["budget", "initial", "batch", "factors"], "bayesian");
+        let budget = self.count_arg(c, "budget", 40, 4)?;
+        let initial = self.count_arg(c, "initial", 0, 2)?;
+        let batch = self.count_arg(c, "batch", 2, 1)?;
+        let factors = self.factors_arg(c, params)?;
+        if initial >= budget {
+            let span = c.named("initial").map_or(c.span, |a| a.value.span);
+            self.err(
+                Diagnostic::new(
+                    Code::DesignStage,
+                    span,
+                    format!("a start of {initial} runs leaves nothing of a budget of {budget}"),
+                )
+                .label("start design as large as the budget")
+                .help("give fewer `initial` runs or a larger `budget`"),
+            );
+            return None;
+        }
+        if prior.contains(&"optimise") {
+            self.err(
+                Diagnostic::new(
+                    Code::DesignStage,
+                    c.span,
+                    "`calibrate` finds its own optimum: it does not follow `optimise`",
+                )
+                .label("two optima")
+                .help("drop `optimise`, or `calibrate` (a failed `verify` hands over to a calibration by itself)"),
+            );
+            return None;
+        }
+        if !measured {
+            self.err(
+                Diagnostic::new(
+                    Code::DesignStage,
+                    c.span,
+                    "there is nothing to calibrate to: the spec has no `measure`",
+                )
+                .label("no target")
+                .help(
+                    "add the measured value: `measure TEST.RESPONSE = VALUE UNIT ± SD UNIT (n N)`",
+                ),
+            );
+            return None;
+        }
+        Some(Stage::Calibrate {
+            method: CalibrateMethod::Bayesian,
+            budget,
+            initial,
+            batch,
+            factors: factors.unwrap_or_default(),
+        })
+    }
+
     fn verify(&mut self, v: &ast::Value, prior: &[&str]) -> Option<Stage> {
         let c = self.stage_call(v, "verify", &["replicates"], "replicates(3, tolerance 5 %)")?;
-        self.args_allowed(c, &["tolerance"], "replicates", 1);
+        self.args_allowed(c, &["tolerance", "budget"], "replicates", 1);
         let replicates = match c.positional().next() {
             Some(a) => self.count(&a.value, 1, "replicates")?,
             None => 3,
@@ -829,21 +902,23 @@ impl Checker<'_> {
             Some(a) => self.bounded(&a.value, Dim::NONE, Bounds::POSITIVE, "tolerance")?,
             None => 0.05,
         };
-        if !prior.contains(&"optimise") {
+        let budget = self.count_arg(c, "budget", 20, 0)?;
+        if !prior.contains(&"optimise") && !prior.contains(&"calibrate") {
             self.err(
                 Diagnostic::new(
                     Code::DesignStage,
                     c.span,
-                    "verification needs an optimum: there is no `optimise` before it",
+                    "verification needs an optimum: there is no `optimise` or `calibrate` before it",
                 )
                 .label("nothing to verify")
-                .help("add `optimise target(TEST.RESPONSE)` before `verify`"),
+                .help("add `optimise target(TEST.RESPONSE)` or `calibrate bayesian(budget 30)` before `verify`"),
             );
             return None;
         }
         Some(Stage::Verify {
             replicates,
             tolerance,
+            budget,
         })
     }
 }

@@ -435,10 +435,31 @@ pub enum Stage {
     Optimise {
         goals: Vec<Goal>,
     },
+    /// Sequential model-based calibration to the measured targets (Gaussian-process
+    /// surrogates, batches of proposals, replicate verification built in).
+    Calibrate {
+        method: CalibrateMethod,
+        /// Most simulations (design points × measured conditions count once per point).
+        budget: u32,
+        /// Space-filling start (0: the calibrator's default).
+        initial: u32,
+        /// Proposals per round, run in parallel.
+        batch: u32,
+        /// Empty: the screen's significant factors, the climb's, or every free parameter.
+        factors: Vec<String>,
+    },
     Verify {
         replicates: u32,
         tolerance: f64,
+        /// Runs a failed verification may spend on a follow-up calibration (0: none).
+        budget: u32,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CalibrateMethod {
+    Bayesian,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -2,6 +2,7 @@
 //! Exit codes: 0 clean, 1 input has errors, 2 internal or I/O failure.
 
 pub mod bench;
+pub mod bench_calibrate;
 pub mod check;
 pub mod compare;
 pub mod csv;
@@ -99,6 +100,11 @@ pub enum Command {
     Sim(sim::Args),
     /// Benchmark the built-in DEM engine on the standard pour case
     Bench(bench::Args),
+    /// Benchmark the calibrators: simulations to a verified point on synthetic simulators
+    BenchCalibrate(bench_calibrate::Args),
+    /// One run of a synthetic simulator (for `bench-calibrate`'s external backend)
+    #[command(hide = true)]
+    Synth(bench_calibrate::SynthArgs),
     /// Generate an experimental design (Plackett–Burman, Box–Behnken, CCD, factorial, Latin hypercube)
     Design(design::Args),
     /// Rewrite specs in the canonical layout (`--check`: only list the files that would change)
@@ -126,6 +132,8 @@ pub fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Sim(a) => sim::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::BenchCalibrate(a) => bench_calibrate::run(a),
+        Command::Synth(a) => bench_calibrate::synth(a),
         Command::Design(a) => design::run(a),
         Command::Fit(a) => fit::run(a),
         Command::Fmt(a) => fmt::run(a),

@@ -99,6 +99,7 @@ fn count(c: &RunCount) -> String {
             stage,
             at_most: None,
         } => format!("decided by stage {stage}"),
+        RunCount::Adaptive { at_most } => format!("adaptive, at most {at_most}"),
     }
 }
 
@@ -132,6 +133,7 @@ pub fn run(args: &Args) -> ExitCode {
         .map(|st| match &st.points {
             RunCount::Known(n) => *n,
             RunCount::DecidedBy { at_most, .. } => at_most.unwrap_or(0),
+            RunCount::Adaptive { at_most } => *at_most,
         })
         .sum();
     let sphere_steps: f64 = s

@@ -277,11 +277,20 @@ pub fn run(args: &Args) -> ExitCode {
         out.display(),
         plots.len()
     ));
-    match &campaign.stopped {
-        Some(why) => {
-            eprintln!("error: the campaign stopped early: {why}");
-            ExitCode::from(1)
-        }
-        None => ExitCode::SUCCESS,
+    // The verdict, as a banner: the last thing a user sees, and the exit code says it.
+    let v = &campaign.verdict;
+    let rule = "=".repeat(72);
+    let head = match v.status.as_str() {
+        "verified" => "VERIFIED",
+        "failed" => "VERIFICATION FAILED",
+        "unverified" => "NOT VERIFIED",
+        "stopped" => "STOPPED EARLY",
+        _ => "NO VERIFICATION",
+    };
+    eprintln!("{rule}\n{head}: {}\n{rule}", v.message);
+    if v.ok() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
     }
 }

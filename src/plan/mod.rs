@@ -317,6 +317,10 @@ pub enum RunCount {
         stage: usize,
         at_most: Option<usize>,
     },
+    /// Chosen as the stage goes (a calibration), at most this many.
+    Adaptive {
+        at_most: usize,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -422,16 +426,40 @@ pub fn summary(spec: &Spec, fidelity: &str) -> PlanSummary {
                 format!("desirability over {} goal(s), no runs", goals.len()),
                 RunCount::Known(0),
             ),
+            Stage::Calibrate {
+                budget,
+                initial,
+                batch,
+                ..
+            } => (
+                "calibrate",
+                format!(
+                    "Gaussian-process calibration: {} start runs, then {batch} per round, replicate verification built in",
+                    if *initial == 0 { "default".to_string() } else { initial.to_string() }
+                ),
+                RunCount::Adaptive {
+                    at_most: *budget as usize,
+                },
+            ),
             Stage::Verify {
                 replicates,
                 tolerance,
+                budget,
             } => (
                 "verify",
                 format!(
-                    "{replicates} replicates at the optimum, tolerance {} %",
+                    "{replicates} replicates at the optimum, tolerance {} %; a failure hands over to a calibration of at most {budget} runs",
                     tolerance * 100.0
                 ),
-                RunCount::Known(*replicates as usize),
+                if spec.design.iter().any(|s| matches!(s, Stage::Calibrate { .. })) {
+                    RunCount::Adaptive {
+                        at_most: *replicates as usize,
+                    }
+                } else {
+                    RunCount::Adaptive {
+                        at_most: (*replicates + *budget) as usize,
+                    }
+                },
             ),
         };
         stages.push(StagePlan {

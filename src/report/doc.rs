@@ -3,7 +3,7 @@
 
 use super::plots::Plot;
 use super::{f4, opt, p_value, short, Provenance};
-use crate::run::campaign::{Campaign, DesignRow, StageResult};
+use crate::run::campaign::{CalibrateOut, Campaign, DesignRow, StageResult};
 use crate::stats::Fit;
 use std::fmt::Write;
 
@@ -223,8 +223,21 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
             })
             .collect(),
     ));
+    let v = &c.verdict;
+    let head = match v.status.as_str() {
+        "verified" => "Verified",
+        "failed" => "Verification failed",
+        "unverified" => "Not verified",
+        "stopped" => "Stopped early",
+        _ => "No verification",
+    };
+    out.push(Block::Para(vec![
+        Inline::Strong(format!("{head}.")),
+        t(format!(" {}", v.message)),
+    ]));
     for st in &c.stages {
         match st {
+            StageResult::Calibrate(cal) => calibration(&mut out, cal, plots),
             StageResult::Screen {
                 response,
                 unit,
@@ -292,6 +305,7 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 reduced,
                 removed,
                 alpha,
+                warnings,
             } => {
                 out.push(Block::Heading(
                     2,
@@ -324,6 +338,15 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 anova(&mut out, reduced);
                 coefficients(&mut out, reduced);
                 out.extend(equations(response, reduced).into_iter().map(para));
+                if !warnings.is_empty() {
+                    out.push(Block::Heading(3, "Model adequacy".into()));
+                    out.push(Block::List(
+                        warnings
+                            .iter()
+                            .map(|w| vec![Inline::Strong("Warning: ".into()), t(w.clone())])
+                            .collect(),
+                    ));
+                }
                 figures(&mut out, plots, "surface");
             }
             StageResult::Optimise {
@@ -366,8 +389,17 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 prediction_level,
                 prediction_interval,
                 inside_prediction_interval,
+                measurement_u,
+                noise_sd,
+                consistent,
+                from_calibration,
             } => {
                 out.push(Block::Heading(2, "Verification".into()));
+                if *from_calibration {
+                    out.push(para(
+                        "These are the calibration's own verifying runs (no new runs).",
+                    ));
+                }
                 let fs: Vec<String> = factors
                     .iter()
                     .map(|(k, v)| format!("{k} = {}", f4(*v)))
@@ -409,8 +441,17 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                         Inline::Strong(if *inside { "inside" } else { "outside" }.into()),
                         t("."),
                     ]),
+                    _ if *from_calibration => para("No prediction interval: the point comes from the calibration's surrogates, not a regression."),
                     _ => para("No prediction interval: the reduced model has no residual degrees of freedom."),
                 });
+                if let (Some(ok), Some(s)) = (consistent, noise_sd) {
+                    out.push(para(format!(
+                        "Against the measurement's uncertainty (u = {} {unit}, run-to-run sd {} {unit}): the mean is {}.",
+                        f4(*measurement_u),
+                        f4(*s),
+                        if *ok { "consistent with it" } else { "significantly different (t-test, 95 %)" }
+                    )));
+                }
                 figures(&mut out, plots, "verify");
             }
         }
@@ -420,6 +461,155 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
         out.push(para(why.clone()));
     }
     out
+}
+
+/// A calibration: what it aimed at, each round's runs, each verification, the point and
+/// the solution set.
+fn calibration(out: &mut Vec<Block>, c: &CalibrateOut, plots: &[Plot]) {
+    let title = if c.follow_up {
+        "Follow-up calibration"
+    } else {
+        "Calibration"
+    };
+    out.push(Block::Heading(
+        2,
+        format!(
+            "{title} (Gaussian-process surrogates, {} of {} runs)",
+            c.runs_used, c.budget
+        ),
+    ));
+    if c.follow_up {
+        out.push(para("The verification failed, so the campaign went on: a calibration that starts from every run of the surface and the verification."));
+    }
+    let mut tb = Table::new("target");
+    tb.col("measured")
+        .col("u")
+        .col("unit")
+        .col("run-to-run sd")
+        .col("predicted at the point");
+    for (i, tg) in c.targets.iter().enumerate() {
+        tb.rows.push(vec![
+            tg.label.clone(),
+            f4(tg.value),
+            f4(tg.u),
+            c.units.get(i).cloned().unwrap_or_default(),
+            c.noise_sd.get_index(i).map_or("—".into(), |(_, v)| f4(*v)),
+            c.predicted.get_index(i).map_or("—".into(), |(_, v)| f4(*v)),
+        ]);
+    }
+    out.push(Block::Table(tb));
+    let mut tb = Table::new("run");
+    tb.col("round");
+    tb.numeric.push(false);
+    tb.header.push("purpose".into());
+    for f in &c.factors {
+        tb.col(f.clone());
+    }
+    for tg in &c.targets {
+        tb.col(tg.label.clone());
+    }
+    for (i, r) in c.history.iter().enumerate() {
+        let mut row = vec![(i + 1).to_string(), r.round.to_string()];
+        row.push(
+            match r.purpose {
+                crate::calibrate::Purpose::Prior => "earlier stage",
+                crate::calibrate::Purpose::Initial => "start design",
+                crate::calibrate::Purpose::Search => "search",
+                crate::calibrate::Purpose::Verify => "verification",
+            }
+            .into(),
+        );
+        row.extend(r.factors.values().map(|v| f4(*v)));
+        row.extend(r.values.iter().map(|v| f4(*v)));
+        tb.rows.push(row);
+    }
+    out.push(Block::Table(tb));
+    for (k, v) in c.verifications.iter().enumerate() {
+        let fs: Vec<String> = v
+            .factors
+            .iter()
+            .map(|(n, x)| format!("{n} = {}", f4(*x)))
+            .collect();
+        let mut items = Vec::new();
+        for (i, tc) in v.targets.iter().enumerate() {
+            let unit = c.units.get(i).cloned().unwrap_or_default();
+            items.push(vec![t(format!(
+                "{}: runs {} {unit}, mean {} against {} (relative error {} %, band ± {} {unit}; within tolerance: {}, consistent with the measurement: {})",
+                tc.label,
+                tc.runs.iter().map(|x| f4(*x)).collect::<Vec<_>>().join(", "),
+                f4(tc.mean),
+                f4(tc.target),
+                f4(tc.relative_error_percent),
+                f4(tc.band),
+                if tc.within_tolerance { "yes" } else { "no" },
+                if tc.consistent { "yes" } else { "no" },
+            ))]);
+        }
+        out.push(Block::Para(vec![
+            t(format!(
+                "Verification {} at {} (predicted probability to pass {}): ",
+                k + 1,
+                fs.join(", "),
+                f4(v.predicted_probability)
+            )),
+            Inline::Strong(if v.passed { "passed" } else { "failed" }.into()),
+            t("."),
+        ]));
+        out.push(Block::List(items));
+    }
+    out.push(Block::Para(vec![
+        Inline::Strong(
+            if c.verified {
+                "Verified. "
+            } else {
+                "Not verified. "
+            }
+            .into(),
+        ),
+        t(format!("{}.", c.reason)),
+    ]));
+    let mut tb = Table::new("factor");
+    tb.col("calibrated")
+        .col("range low")
+        .col("range high")
+        .col("solution set low")
+        .col("solution set high")
+        .col("importance");
+    for (i, f) in c.factors.iter().enumerate() {
+        let set = c.solution_set.ranges.get(f).copied().flatten();
+        tb.rows.push(vec![
+            f.clone(),
+            c.point.get(f).map_or("—".into(), |v| f4(*v)),
+            f4(c.ranges[i].low),
+            f4(c.ranges[i].high),
+            set.map_or("—".into(), |s| f4(s[0])),
+            set.map_or("—".into(), |s| f4(s[1])),
+            c.importance.get(f).map_or("—".into(), |v| f4(*v)),
+        ]);
+    }
+    out.push(Block::Table(tb));
+    out.push(para(format!(
+        "The solution set (where the surrogates give a verification at least an even chance) covers {} % of the factor box; importance is each factor's first-order share of the surrogates' variance.{}",
+        f4(100.0 * c.solution_set.fraction),
+        if c.targets.len() < c.factors.len() {
+            format!(
+                " With {} target(s) and {} factors the measurements cannot identify a single point: any point of the set matches them.",
+                c.targets.len(),
+                c.factors.len()
+            )
+        } else {
+            String::new()
+        }
+    )));
+    figures(
+        out,
+        plots,
+        if c.follow_up {
+            "follow-up"
+        } else {
+            "calibrate"
+        },
+    );
 }
 
 fn md_inline(s: &mut String, parts: &[Inline]) {

@@ -62,6 +62,24 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
     };
     for st in &c.stages {
         match st {
+            StageResult::Calibrate(cal) => {
+                for sl in &cal.solution_set.slices {
+                    push(
+                        format!(
+                            "plots/{}_{}_{}.svg",
+                            if cal.follow_up { "follow_up" } else { "calibrate" },
+                            sl.factors[0],
+                            sl.factors[1]
+                        ),
+                        format!(
+                            "Probability that a verification passes over {} and {} (other factors at the calibrated point)",
+                            sl.factors[0], sl.factors[1]
+                        ),
+                        if cal.follow_up { "follow-up" } else { "calibrate" },
+                        solution_slice(sl, &cal.point),
+                    );
+                }
+            }
             StageResult::Screen { fit, alpha, .. } => push(
                 "plots/pareto.svg".into(),
                 "Pareto chart of the standardised screening effects".into(),
@@ -1169,6 +1187,79 @@ fn verify(v: &Verify) -> Res<String> {
             .label("run")
             .legend(|(x, y)| Circle::new((x + 10, y), 4, BLACK.filled()));
         legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    })
+}
+
+/// A calibration's solution-set slice: the probability that a verification passes over
+/// two factors (the others at the calibrated point), cells coloured on the viridis scale
+/// from 0 to 1, the calibrated point marked.
+fn solution_slice(
+    sl: &crate::run::campaign::SliceOut,
+    point: &IndexMap<String, f64>,
+) -> Res<String> {
+    let n = sl.x.len();
+    if n < 2 || sl.y.len() != n || sl.probability.len() != n {
+        return Err("a slice needs a square grid of at least 2 × 2".into());
+    }
+    let edges = |v: &[f64]| -> Vec<f64> {
+        let mut e = vec![v[0] - 0.5 * (v[1] - v[0])];
+        e.extend(v.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+        e.push(v[n - 1] + 0.5 * (v[n - 1] - v[n - 2]));
+        e
+    };
+    let (ex, ey) = (edges(&sl.x), edges(&sl.y));
+    let caption = format!(
+        "P(verification passes): {} × {}",
+        sl.factors[0], sl.factors[1]
+    );
+    svg_of(|root| {
+        let (left, right) = root.split_horizontally(W - 120);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(caption.as_str(), (FONT, 19))
+            .margin(12)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(ex[0]..ex[n], ey[0]..ey[n])?;
+        let mut cells = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                let p = sl.probability[i][j];
+                cells.push(Rectangle::new(
+                    [(ex[i], ey[j]), (ex[i + 1], ey[j + 1])],
+                    colour(if p.is_finite() { p } else { 0.0 }).filled(),
+                ));
+            }
+        }
+        chart.draw_series(cells)?;
+        styled(&mut chart.configure_mesh())
+            .disable_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc(sl.factors[0].as_str())
+            .y_desc(sl.factors[1].as_str())
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 14))
+            .draw()?;
+        if let (Some(x), Some(y)) = (point.get(&sl.factors[0]), point.get(&sl.factors[1])) {
+            chart.draw_series([Cross::new((*x, *y), 7, WHITE.stroke_width(3))])?;
+            chart.draw_series([Cross::new((*x, *y), 6, RED.stroke_width(2))])?;
+        }
+        // the scale: 0 at the bottom, 1 at the top
+        let mut legend = ChartBuilder::on(&right)
+            .margin(40)
+            .y_label_area_size(40)
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+        legend.draw_series((0..20).map(|k| {
+            let a = k as f64 / 20.0;
+            Rectangle::new([(0.0, a), (1.0, a + 0.05)], colour(a + 0.025).filled())
+        }))?;
+        styled(&mut legend.configure_mesh())
+            .disable_mesh()
+            .disable_x_axis()
+            .y_labels(6)
+            .label_style((FONT, 12))
+            .draw()?;
         Ok(())
     })
 }

@@ -7,6 +7,7 @@ use super::builtin::Meshes;
 pub use super::execute::Event;
 use super::execute::{self, Executor, Job, LocalPool};
 use super::store::{Outcome, Store, ENGINE_VERSION};
+use crate::calibrate::{self, Purpose};
 use crate::check::{GoalKind, Spec, Stage};
 use crate::doe::Range;
 use crate::plan::{self, Objective, Point};
@@ -102,6 +103,8 @@ pub enum StageResult {
         reduced: Box<Fit>,
         removed: Vec<String>,
         alpha: f64,
+        /// Design-Expert's adequacy warnings on the reduced model of the primary response.
+        warnings: Vec<String>,
     },
     Optimise {
         factors: Vec<String>,
@@ -110,6 +113,7 @@ pub enum StageResult {
         solution_set_dimension: Option<usize>,
         notes: Vec<String>,
     },
+    Calibrate(Box<CalibrateOut>),
     Verify {
         response: String,
         unit: String,
@@ -128,7 +132,99 @@ pub enum StageResult {
         prediction_interval: Option<[f64; 2]>,
         /// Whether `mean` lies inside `prediction_interval`.
         inside_prediction_interval: Option<bool>,
+        /// Standard uncertainty of the measured value (sd/√n), analysis units.
+        measurement_u: f64,
+        /// Run-to-run sd used in the test against the measurement, and its source.
+        noise_sd: Option<f64>,
+        /// Whether the mean is consistent with the measurement within its uncertainty:
+        /// |mean − target| ≤ t · √(u² + s²/R).
+        consistent: Option<bool>,
+        /// The runs are the calibration's own last verification, not new ones.
+        from_calibration: bool,
     },
+}
+
+/// A `calibrate` stage (or the classic chain's follow-up after a failed verification).
+#[derive(Clone, Debug, Serialize)]
+pub struct CalibrateOut {
+    pub method: String,
+    /// A follow-up of a failed verification (its runs start from the surface's).
+    pub follow_up: bool,
+    pub factors: Vec<String>,
+    pub ranges: Vec<Range>,
+    pub targets: Vec<calibrate::Target>,
+    pub units: Vec<String>,
+    pub runs_used: usize,
+    pub budget: usize,
+    pub verified: bool,
+    pub reason: String,
+    /// The verified point (else the most promising one), natural units.
+    pub point: IndexMap<String, f64>,
+    pub coded: Vec<f64>,
+    /// Surrogate means at `point`.
+    pub predicted: IndexMap<String, f64>,
+    /// The surrogates' probability that replicate runs at `point` pass.
+    pub probability: f64,
+    pub verifications: Vec<VerificationOut>,
+    /// Every run in order (natural units), prior ones included.
+    pub history: Vec<CalRun>,
+    pub noise_sd: IndexMap<String, f64>,
+    pub pure_error: IndexMap<String, Option<(f64, usize)>>,
+    /// First-order share of each factor in the surrogates' variance.
+    pub importance: IndexMap<String, f64>,
+    pub solution_set: SolutionSetOut,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct VerificationOut {
+    pub factors: IndexMap<String, f64>,
+    pub predicted_probability: f64,
+    pub targets: Vec<calibrate::TargetCheck>,
+    pub passed: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CalRun {
+    pub round: usize,
+    pub purpose: Purpose,
+    pub factors: IndexMap<String, f64>,
+    pub values: Vec<f64>,
+}
+
+/// Where every target is met according to the surrogates, natural units.
+#[derive(Clone, Debug, Serialize)]
+pub struct SolutionSetOut {
+    /// Share of the factor box.
+    pub fraction: f64,
+    /// [min, max] of each factor over the set (`None`: no sampled point meets them).
+    pub ranges: IndexMap<String, Option<[f64; 2]>>,
+    pub slices: Vec<SliceOut>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SliceOut {
+    pub factors: [String; 2],
+    /// Grid values of each factor (natural units).
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    /// probability[i][j] at (x[i], y[j]).
+    pub probability: Vec<Vec<f64>>,
+}
+
+/// How the campaign ended.
+#[derive(Clone, Debug, Serialize)]
+pub struct Verdict {
+    /// `verified`, `failed` (a verification failed and nothing recovered it),
+    /// `unverified` (a calibration's budget ran out), `stopped` (a stage could not
+    /// proceed), or `no verification` (the design has none).
+    pub status: String,
+    pub message: String,
+}
+
+impl Verdict {
+    pub fn ok(&self) -> bool {
+        self.status == "verified" || self.status == "no verification"
+    }
 }
 
 /// Everything a campaign produced.
@@ -141,6 +237,7 @@ pub struct Campaign {
     pub engine: String,
     /// Why the campaign stopped early, if it did.
     pub stopped: Option<String>,
+    pub verdict: Verdict,
 }
 
 /// What the surface stage hands the optimisation: factors, ranges, coded runs, and the
@@ -203,6 +300,9 @@ pub fn run_on(
     let mut climb: Option<(Vec<String>, Vec<Point>, usize)> = None;
     let mut surface: Option<SurfaceState> = None;
     let mut optimum: Option<(Vec<String>, Vec<f64>, Vec<f64>)> = None;
+    let mut calibrated: Option<(CalibrateOut, calibrate::Calibration)> = None;
+    // A stage may hand over to another (a failed verification to its follow-up).
+    let mut extra: Vec<StageResult> = Vec::new();
     let primary = objectives[0].clone();
     let alpha_default = spec.design.iter().find_map(|s| match s {
         Stage::Screen { alpha, .. } => Some(*alpha),
@@ -375,6 +475,7 @@ pub fn run_on(
                         factors,
                         ranges,
                         fit: Box::new(full),
+                        warnings: adequacy(&red.fit, alpha),
                         reduced: Box::new(red.fit),
                         removed: red.removed.iter().map(|r| r.term.clone()).collect(),
                         alpha,
@@ -445,6 +546,31 @@ pub fn run_on(
                                 desirability: s.desirability,
                             })
                             .collect();
+                        // A factor no reduced model keeps has no say in the optimum: hold
+                        // it at the middle of its range rather than wherever a start left it
+                        // (often on a bound), and say so.
+                        let mut notes = opt.notes.clone();
+                        let dropped: Vec<usize> = (0..factors.len())
+                            .filter(|&i| {
+                                fits.iter().all(|f| {
+                                    f.model.terms.iter().all(|t| t.powers.get(i) == Some(&0))
+                                })
+                            })
+                            .collect();
+                        for s in opt.solutions.iter_mut() {
+                            for &i in &dropped {
+                                s.coded[i] = 0.0;
+                                s.natural = None;
+                            }
+                        }
+                        for &i in &dropped {
+                            let r = &ranges[i];
+                            notes.push(format!(
+                                "{} is in no term of the reduced model: held at the middle of its range, {}",
+                                factors[i],
+                                fmt_num(r.center())
+                            ));
+                        }
                         if let Some(best) = opt.solutions.first() {
                             optimum = Some((
                                 factors.clone(),
@@ -457,50 +583,113 @@ pub fn run_on(
                             goals: objectives.iter().map(|o| o.label()).collect(),
                             solutions,
                             solution_set_dimension: opt.solution_set_dimension,
-                            notes: opt.notes,
+                            notes,
                         })
                     }
                 },
+                Stage::Calibrate {
+                    budget,
+                    initial,
+                    batch,
+                    factors,
+                    ..
+                } => {
+                    let (factors, ranges, prior) = match (&surface, &climb, factors.is_empty()) {
+                        (_, _, false) => (factors.clone(), plan::ranges(spec, factors), Vec::new()),
+                        (Some((f, r, runs, fits)), _, true) => {
+                            (f.clone(), r.clone(), surface_prior(runs, fits))
+                        }
+                        (None, Some((f, path, best)), true) => {
+                            (f.clone(), plan::surface_ranges(path, *best), Vec::new())
+                        }
+                        (None, None, true) => {
+                            let f = significant
+                                .clone()
+                                .filter(|s| !s.is_empty())
+                                .unwrap_or_else(|| plan::free_parameters(spec));
+                            let r = plan::ranges(spec, &f);
+                            (f, r, Vec::new())
+                        }
+                    };
+                    let (replicates, tolerance) = verify_settings(spec);
+                    let o = calibrate::Options {
+                        budget: *budget as usize,
+                        initial: *initial as usize,
+                        batch: *batch as usize,
+                        replicates,
+                        tolerance: Some(tolerance),
+                        seed: spec.study.seed,
+                        prior,
+                        ..calibrate::Options::default()
+                    };
+                    let (out, cal) =
+                        ctx.calibrate("calibrate", &objectives, &factors, &ranges, &o, false)?;
+                    let r = StageResult::Calibrate(Box::new(out.clone()));
+                    calibrated = Some((out, cal));
+                    Ok(r)
+                }
                 Stage::Verify {
                     replicates,
                     tolerance,
-                } => match &optimum {
-                    None => Err("the optimisation found no solution to verify".to_string()),
-                    Some((factors, natural, predicted)) => {
-                        let point = Point {
-                            factors: factors.clone(),
-                            coded: Vec::new(),
-                            natural: natural.clone(),
-                        };
-                        let points = vec![point; *replicates as usize];
-                        let ys = ctx.evaluate("verify", &points, &objectives)?;
-                        let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
-                        let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
-                        let rel = primary.target.map(|t| 100.0 * (mean - t).abs() / t.abs());
-                        // The primary objective's reduced fit, at the verified setting.
-                        let level = 1.0 - alpha_default.unwrap_or(0.05);
-                        let interval = surface.as_ref().and_then(|(_, ranges, _, fits)| {
-                            let coded = crate::doe::to_coded(natural, ranges);
-                            stats::prediction_interval(fits.first()?, &coded, y.len(), level)
-                        });
-                        Ok(StageResult::Verify {
-                            response: primary.label(),
-                            unit: primary.unit.clone(),
-                            factors: named(factors, natural),
-                            runs: y,
-                            mean,
-                            predicted: predicted.first().copied(),
-                            target: primary.target,
-                            relative_error_percent: rel,
-                            tolerance_percent: tolerance * 100.0,
-                            passed: rel.map(|r| r <= tolerance * 100.0),
-                            prediction_level: level,
-                            prediction_interval: interval,
-                            inside_prediction_interval: interval
-                                .map(|[lo, hi]| (lo..=hi).contains(&mean)),
-                        })
+                    budget,
+                } => {
+                    if let Some((out, cal)) = &calibrated {
+                        ctx.verify_calibrated(
+                            out,
+                            cal,
+                            &objectives,
+                            *replicates as usize,
+                            *tolerance,
+                        )
+                    } else {
+                        match &optimum {
+                            None => Err("the optimisation found no solution to verify".to_string()),
+                            Some((factors, natural, predicted)) => {
+                                let v = ctx.verify_optimum(
+                                    &objectives,
+                                    factors,
+                                    natural,
+                                    predicted,
+                                    surface.as_ref(),
+                                    *replicates as usize,
+                                    *tolerance,
+                                    alpha_default.unwrap_or(0.05),
+                                )?;
+                                // A failed verification hands over to a calibration that
+                                // starts from every run so far, within its budget.
+                                if let (
+                                    StageResult::Verify {
+                                        passed: Some(false),
+                                        runs,
+                                        ..
+                                    },
+                                    Some((f, r, sruns, fits)),
+                                    true,
+                                ) = (&v.0, &surface, *budget > 0)
+                                {
+                                    let mut prior = surface_prior(sruns, fits);
+                                    let coded = crate::doe::to_coded(natural, r);
+                                    for row in &v.1 {
+                                        prior.push((coded.clone(), row.clone()));
+                                    }
+                                    let _ = runs;
+                                    let o = calibrate::Options {
+                                        budget: *budget as usize,
+                                        replicates: *replicates as usize,
+                                        tolerance: Some(*tolerance),
+                                        seed: spec.study.seed,
+                                        prior,
+                                        ..calibrate::Options::default()
+                                    };
+                                    let (out, _) =
+                                        ctx.calibrate("follow-up", &objectives, f, r, &o, true)?;
+                                    extra.push(StageResult::Calibrate(Box::new(out)));
+                                }
+                                Ok(v.0)
+                            }
+                        }
                     }
-                },
+                }
             }
         };
         let outcome = one_stage();
@@ -510,6 +699,7 @@ pub fn run_on(
                     stage: stage_name(stage).into(),
                 });
                 stages.push(r);
+                stages.append(&mut extra);
             }
             Err(e) => {
                 stopped = Some(format!("{}: {e}", stage_name(stage)));
@@ -517,6 +707,7 @@ pub fn run_on(
             }
         }
     }
+    let verdict = verdict(&stages, stopped.as_deref());
     Ok(Campaign {
         objectives,
         stages,
@@ -524,6 +715,7 @@ pub fn run_on(
         fidelity: opts.fidelity.clone(),
         engine: ENGINE_VERSION.into(),
         stopped,
+        verdict,
     })
 }
 
@@ -533,6 +725,7 @@ pub fn stage_name(s: &Stage) -> &'static str {
         Stage::Climb { .. } => "climb",
         Stage::Surface { .. } => "surface",
         Stage::Optimise { .. } => "optimise",
+        Stage::Calibrate { .. } => "calibrate",
         Stage::Verify { .. } => "verify",
     }
 }
@@ -700,5 +893,492 @@ impl Ctx<'_> {
             stage: format!("{stage} runs"),
         });
         Ok(out)
+    }
+}
+
+/// A number as the reports write it: four significant digits, no float noise.
+fn fmt_num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let digits = (3 - v.abs().log10().floor() as i32).max(0) as usize;
+    format!("{v:.digits$}")
+}
+
+/// Design-Expert's warnings on a reduced response-surface fit: the model is not
+/// significant, the predicted R² is negative or far from the adjusted R², the adequate
+/// precision (signal to noise) is below 4.
+pub fn adequacy(fit: &Fit, alpha: f64) -> Vec<String> {
+    let mut out = Vec::new();
+    let model_p = fit
+        .anova
+        .iter()
+        .find(|r| r.source == "Model")
+        .and_then(|r| r.p);
+    if let Some(p) = model_p.filter(|p| *p > alpha) {
+        out.push(format!(
+            "the model is not significant (p = {} > {alpha}): its optimum is little better than a guess",
+            fmt_num(p)
+        ));
+    }
+    let s = &fit.fit;
+    if let Some(pr) = s.pred_r2.filter(|v| *v < 0.0) {
+        out.push(format!(
+            "the predicted R² is negative ({}): the overall mean predicts new runs better than the model",
+            fmt_num(pr)
+        ));
+    }
+    if let (Some(adj), Some(pr)) = (s.adj_r2, s.pred_r2) {
+        if (adj - pr).abs() > 0.2 {
+            out.push(format!(
+                "the adjusted R² ({}) and the predicted R² ({}) differ by more than 0.2: a large block effect, an outlier, or a model that does not fit",
+                fmt_num(adj),
+                fmt_num(pr)
+            ));
+        }
+    }
+    if let Some(ap) = s.adeq_precision.filter(|v| *v < 4.0) {
+        out.push(format!(
+            "the adequate precision is {} < 4: the signal is too weak against the noise to navigate the design space",
+            fmt_num(ap)
+        ));
+    }
+    out
+}
+
+/// The surface's runs as a calibration's prior data: coded points, one value per
+/// objective (the fits' observed responses).
+fn surface_prior(runs: &[Vec<f64>], fits: &[Fit]) -> Vec<(Vec<f64>, Vec<f64>)> {
+    runs.iter()
+        .enumerate()
+        .map(|(i, c)| (c.clone(), fits.iter().map(|f| f.runs[i].actual).collect()))
+        .collect()
+}
+
+/// The replicates and tolerance of the design's `verify` stage (3 and 5 % without one).
+fn verify_settings(spec: &Spec) -> (usize, f64) {
+    spec.design
+        .iter()
+        .find_map(|s| match s {
+            Stage::Verify {
+                replicates,
+                tolerance,
+                ..
+            } => Some((*replicates as usize, *tolerance)),
+            _ => None,
+        })
+        .unwrap_or((3, 0.05))
+}
+
+/// Standard uncertainty of an objective's measured value (sd/√n, or sd without n), in
+/// the objective's analysis unit; 0 when no sd was given.
+fn measurement_u(spec: &Spec, o: &Objective) -> f64 {
+    spec.measurements
+        .iter()
+        .find(|m| m.test == o.test && m.response == o.response && m.at == o.conditions)
+        .map_or(0.0, |m| match (m.sd, m.n) {
+            (Some(sd), Some(n)) if n > 0 => sd / (n as f64).sqrt() / o.si_per_unit,
+            (Some(sd), _) => sd / o.si_per_unit,
+            _ => 0.0,
+        })
+}
+
+/// The calibration targets of the objectives (each must have a measured value).
+fn targets(spec: &Spec, objectives: &[Objective]) -> Result<Vec<calibrate::Target>, String> {
+    objectives
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let value = o
+                .target
+                .ok_or_else(|| format!("{} has no measured value to calibrate to", o.label()))?;
+            let label = if objectives.iter().filter(|p| p.label() == o.label()).count() > 1 {
+                format!("{} #{}", o.label(), k + 1)
+            } else {
+                o.label()
+            };
+            Ok(calibrate::Target {
+                label,
+                value,
+                u: measurement_u(spec, o),
+            })
+        })
+        .collect()
+}
+
+/// How the campaign ended, from its last verifying stage.
+fn verdict(stages: &[StageResult], stopped: Option<&str>) -> Verdict {
+    if let Some(why) = stopped {
+        return Verdict {
+            status: "stopped".into(),
+            message: format!("the campaign stopped early: {why}"),
+        };
+    }
+    let last = stages
+        .iter()
+        .rev()
+        .find(|s| matches!(s, StageResult::Verify { .. } | StageResult::Calibrate(_)));
+    match last {
+        Some(StageResult::Calibrate(c)) => {
+            let at = describe_point(&c.point);
+            match (c.verified, c.verifications.last()) {
+                (true, Some(v)) => Verdict {
+                    status: "verified".into(),
+                    message: format!(
+                        "verified at {at} after {} runs: {}",
+                        c.runs_used,
+                        describe_checks(&v.targets, &c.units)
+                    ),
+                },
+                (_, last) => Verdict {
+                    status: "unverified".into(),
+                    message: format!(
+                        "not verified: {}; best point {at}{}",
+                        c.reason,
+                        last.map_or(String::new(), |v| format!(
+                            "; last verification: {}",
+                            describe_checks(&v.targets, &c.units)
+                        ))
+                    ),
+                },
+            }
+        }
+        Some(StageResult::Verify {
+            response,
+            unit,
+            factors,
+            runs,
+            mean,
+            target,
+            relative_error_percent,
+            tolerance_percent,
+            passed,
+            measurement_u,
+            consistent,
+            ..
+        }) => {
+            let numbers = format!(
+                "{response} mean of {} runs {} {unit} against the measured {}{} {unit} ({} % off, tolerance {} %{}) at {}",
+                runs.len(),
+                fmt_num(*mean),
+                target.map_or("—".into(), fmt_num),
+                if *measurement_u > 0.0 {
+                    format!(" ± {}", fmt_num(*measurement_u))
+                } else {
+                    String::new()
+                },
+                relative_error_percent.map_or("—".into(), fmt_num),
+                fmt_num(*tolerance_percent),
+                match consistent {
+                    Some(false) => "; outside the measurement's uncertainty",
+                    _ => "",
+                },
+                describe_point(factors)
+            );
+            match passed {
+                Some(true) => Verdict {
+                    status: "verified".into(),
+                    message: format!("verified: {numbers}"),
+                },
+                _ => Verdict {
+                    status: "failed".into(),
+                    message: format!("verification failed: {numbers}"),
+                },
+            }
+        }
+        _ => Verdict {
+            status: "no verification".into(),
+            message: "the design has no verification stage".into(),
+        },
+    }
+}
+
+fn describe_point(p: &IndexMap<String, f64>) -> String {
+    p.iter()
+        .map(|(k, v)| format!("{k} = {}", fmt_num(*v)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn describe_checks(checks: &[calibrate::TargetCheck], units: &[String]) -> String {
+    checks
+        .iter()
+        .zip(units)
+        .map(|(t, u)| {
+            format!(
+                "{} mean {} {u} against {} {u} ({} % off, band ± {} {u})",
+                t.label,
+                fmt_num(t.mean),
+                fmt_num(t.target),
+                fmt_num(t.relative_error_percent),
+                fmt_num(t.band)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+impl Ctx<'_> {
+    /// Run the calibrator over `factors` (coded to `ranges`), its runs through the store
+    /// under `stage`.
+    fn calibrate(
+        &mut self,
+        stage: &str,
+        objectives: &[Objective],
+        factors: &[String],
+        ranges: &[Range],
+        o: &calibrate::Options,
+        follow_up: bool,
+    ) -> Result<(CalibrateOut, calibrate::Calibration), String> {
+        let targets = targets(self.spec, objectives)?;
+        let problem = calibrate::Problem {
+            factors: factors.to_vec(),
+            targets: targets.clone(),
+        };
+        let mut eval = |batch: &[calibrate::Proposal]| -> Result<Vec<Vec<f64>>, String> {
+            let points: Vec<Point> = batch
+                .iter()
+                .map(|p| Point {
+                    factors: factors.to_vec(),
+                    coded: p.coded.clone(),
+                    natural: crate::doe::to_natural(&p.coded, ranges),
+                })
+                .collect();
+            self.evaluate(stage, &points, objectives)
+        };
+        let cal = calibrate::calibrate(&problem, &mut eval, o)?;
+        let nat = |c: &[f64]| named(factors, &crate::doe::to_natural(c, ranges));
+        let labels: Vec<String> = targets.iter().map(|t| t.label.clone()).collect();
+        let per_target = |v: &[f64]| -> IndexMap<String, f64> {
+            labels.iter().cloned().zip(v.iter().copied()).collect()
+        };
+        let ss = &cal.solution_set;
+        let out = CalibrateOut {
+            method: "bayesian".into(),
+            follow_up,
+            factors: factors.to_vec(),
+            ranges: ranges.to_vec(),
+            targets,
+            units: objectives.iter().map(|o| o.unit.clone()).collect(),
+            runs_used: cal.runs_used,
+            budget: cal.budget,
+            verified: cal.verified,
+            reason: cal.reason.clone(),
+            point: nat(&cal.point),
+            coded: cal.point.clone(),
+            predicted: per_target(&cal.predicted),
+            probability: cal.probability,
+            verifications: cal
+                .verifications
+                .iter()
+                .map(|v| VerificationOut {
+                    factors: nat(&v.coded),
+                    predicted_probability: v.predicted_probability,
+                    targets: v.targets.clone(),
+                    passed: v.passed,
+                })
+                .collect(),
+            history: cal
+                .runs
+                .iter()
+                .map(|r| CalRun {
+                    round: r.round,
+                    purpose: r.purpose,
+                    factors: nat(&r.coded),
+                    values: r.values.clone(),
+                })
+                .collect(),
+            noise_sd: per_target(&cal.noise_sd),
+            pure_error: labels
+                .iter()
+                .cloned()
+                .zip(cal.pure_error.iter().copied())
+                .collect(),
+            importance: named(factors, &cal.importance),
+            solution_set: SolutionSetOut {
+                fraction: ss.fraction,
+                ranges: factors
+                    .iter()
+                    .zip(&ss.ranges)
+                    .zip(ranges)
+                    .map(|((f, r), range)| {
+                        (
+                            f.clone(),
+                            r.map(|[lo, hi]| {
+                                [
+                                    crate::doe::to_natural(&[lo], std::slice::from_ref(range))[0],
+                                    crate::doe::to_natural(&[hi], std::slice::from_ref(range))[0],
+                                ]
+                            }),
+                        )
+                    })
+                    .collect(),
+                slices: ss
+                    .slices
+                    .iter()
+                    .map(|sl| {
+                        let axis = |i: usize| -> Vec<f64> {
+                            sl.grid
+                                .iter()
+                                .map(|g| {
+                                    crate::doe::to_natural(&[*g], std::slice::from_ref(&ranges[i]))
+                                        [0]
+                                })
+                                .collect()
+                        };
+                        SliceOut {
+                            factors: [
+                                factors[sl.factors[0]].clone(),
+                                factors[sl.factors[1]].clone(),
+                            ],
+                            x: axis(sl.factors[0]),
+                            y: axis(sl.factors[1]),
+                            probability: sl.probability.clone(),
+                        }
+                    })
+                    .collect(),
+            },
+        };
+        Ok((out, cal))
+    }
+
+    /// The `verify` stage after a calibration: its own last verification when it passed
+    /// (no new runs), else `replicates` new runs at its best point.
+    fn verify_calibrated(
+        &mut self,
+        out: &CalibrateOut,
+        cal: &calibrate::Calibration,
+        objectives: &[Objective],
+        replicates: usize,
+        tolerance: f64,
+    ) -> Result<StageResult, String> {
+        let primary = &objectives[0];
+        let (runs, noise, from_calibration) = match cal.verifications.last() {
+            Some(v) if v.passed => (v.targets[0].runs.clone(), v.targets[0].noise_sd, true),
+            _ => {
+                let point = Point {
+                    factors: out.factors.clone(),
+                    coded: out.coded.clone(),
+                    natural: out.point.values().copied().collect(),
+                };
+                let ys = self.evaluate("verify", &vec![point; replicates], objectives)?;
+                (ys.iter().map(|r| r[0]).collect(), cal.noise_sd[0], false)
+            }
+        };
+        Ok(verify_result(
+            self.spec,
+            primary,
+            out.point.clone(),
+            runs,
+            out.predicted.values().next().copied(),
+            tolerance,
+            Some((noise, usize::MAX)),
+            None,
+            from_calibration,
+        ))
+    }
+
+    /// The classic chain's verification at the optimisation's optimum; also returns the
+    /// runs (one value per objective each).
+    #[allow(clippy::too_many_arguments)]
+    fn verify_optimum(
+        &mut self,
+        objectives: &[Objective],
+        factors: &[String],
+        natural: &[f64],
+        predicted: &[f64],
+        surface: Option<&SurfaceState>,
+        replicates: usize,
+        tolerance: f64,
+        alpha: f64,
+    ) -> Result<(StageResult, Vec<Vec<f64>>), String> {
+        let point = Point {
+            factors: factors.to_vec(),
+            coded: Vec::new(),
+            natural: natural.to_vec(),
+        };
+        let ys = self.evaluate("verify", &vec![point; replicates], objectives)?;
+        let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
+        // The primary objective's reduced fit, at the verified setting.
+        let level = 1.0 - alpha;
+        let fit = surface.and_then(|(_, _, _, fits)| fits.first());
+        let interval = surface.and_then(|(_, ranges, _, fits)| {
+            let coded = crate::doe::to_coded(natural, ranges);
+            stats::prediction_interval(fits.first()?, &coded, y.len(), level)
+        });
+        // The run-to-run sd: the fit's √MSE (its residual df), else the runs' own.
+        let noise = fit
+            .and_then(|f| f.mse.map(|m| (m.sqrt(), f.residual_df)))
+            .or_else(|| {
+                (y.len() > 1).then(|| {
+                    let m = y.iter().sum::<f64>() / y.len() as f64;
+                    let v = y.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (y.len() - 1) as f64;
+                    (v.sqrt(), y.len() - 1)
+                })
+            });
+        let r = verify_result(
+            self.spec,
+            &objectives[0],
+            named(factors, natural),
+            y,
+            predicted.first().copied(),
+            tolerance,
+            noise,
+            interval.map(|i| (level, i)),
+            false,
+        );
+        Ok((r, ys))
+    }
+}
+
+/// A verification's verdict: the mean within `tolerance` of the target and, when the
+/// run-to-run sd is known, consistent with the measurement: |mean − y| ≤ t · √(u² + s²/R)
+/// (t at 95 % two-sided with the sd's degrees of freedom; usize::MAX: normal).
+#[allow(clippy::too_many_arguments)]
+fn verify_result(
+    spec: &Spec,
+    o: &Objective,
+    factors: IndexMap<String, f64>,
+    runs: Vec<f64>,
+    predicted: Option<f64>,
+    tolerance: f64,
+    noise: Option<(f64, usize)>,
+    interval: Option<(f64, [f64; 2])>,
+    from_calibration: bool,
+) -> StageResult {
+    let n = runs.len().max(1) as f64;
+    let mean = runs.iter().sum::<f64>() / n;
+    let rel = o.target.map(|t| 100.0 * (mean - t).abs() / t.abs());
+    let u = measurement_u(spec, o);
+    let consistent = match (o.target, noise) {
+        (Some(t), Some((s, df))) if df > 0 => {
+            let q = if df == usize::MAX {
+                1.959_964
+            } else {
+                stats::dist::t_quantile_upper(0.025, df as f64).unwrap_or(1.959_964)
+            };
+            Some((mean - t).abs() <= q * (u * u + s * s / n).sqrt())
+        }
+        _ => None,
+    };
+    let within = rel.map(|r| r <= tolerance * 100.0);
+    StageResult::Verify {
+        response: o.label(),
+        unit: o.unit.clone(),
+        factors,
+        runs,
+        mean,
+        predicted,
+        target: o.target,
+        relative_error_percent: rel,
+        tolerance_percent: tolerance * 100.0,
+        passed: within.map(|w| w && consistent != Some(false)),
+        prediction_level: interval.map_or(0.95, |(l, _)| l),
+        prediction_interval: interval.map(|(_, i)| i),
+        inside_prediction_interval: interval.map(|(_, [lo, hi])| (lo..=hi).contains(&mean)),
+        measurement_u: u,
+        noise_sd: noise.map(|(s, _)| s),
+        consistent,
+        from_calibration,
     }
 }
