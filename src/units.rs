@@ -45,6 +45,33 @@ impl Dim {
             self.angle + sign * o.angle,
         )
     }
+    /// The dimension of a product (`None` when an exponent leaves ±100).
+    pub fn times(self, o: Dim) -> Option<Dim> {
+        self.combine(o, 1)
+    }
+    /// The dimension of a quotient (`None` when an exponent leaves ±100).
+    pub fn over(self, o: Dim) -> Option<Dim> {
+        self.combine(o, -1)
+    }
+    fn combine(self, o: Dim, sign: i8) -> Option<Dim> {
+        let f = |a: i8, b: i8| {
+            let x = i16::from(a) + i16::from(sign) * i16::from(b);
+            (x.abs() <= 100).then_some(x as i8)
+        };
+        Some(Dim::new(
+            f(self.mass, o.mass)?,
+            f(self.length, o.length)?,
+            f(self.time, o.time)?,
+            f(self.angle, o.angle)?,
+        ))
+    }
+    /// The dimension of a square root, when every exponent is even.
+    pub fn sqrt(self) -> Option<Dim> {
+        let e = [self.mass, self.length, self.time, self.angle];
+        e.iter()
+            .all(|x| x % 2 == 0)
+            .then(|| Dim::new(e[0] / 2, e[1] / 2, e[2] / 2, e[3] / 2))
+    }
     fn pow(self, n: i8) -> Dim {
         Dim::new(
             self.mass * n,

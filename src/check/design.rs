@@ -204,6 +204,9 @@ impl Checker<'_> {
         for (name, c) in &test.conditions {
             match at.get(name) {
                 Some(x) => out.push((name.clone(), *x)),
+                None if c.derived.is_some() => {
+                    out.push((name.clone(), derived_value(c, &out)));
+                }
                 None if c.values.len() == 1 => out.push((name.clone(), c.values[0])),
                 None => {
                     self.err(
@@ -218,6 +221,14 @@ impl Checker<'_> {
                     return None;
                 }
             }
+        }
+        if let Err(msg) = consistent(test, &out) {
+            self.err(
+                Diagnostic::new(Code::MeasureCondition, m.target_span, msg)
+                    .label("conditions that do not go together")
+                    .help("give the values of one row of zipped lists, and derived conditions as their expression gives them (or leave them out)"),
+            );
+            return None;
         }
         Some(out)
     }
@@ -884,6 +895,59 @@ fn declared_tests(file: &ast::File) -> Vec<String> {
 
 type Row = (Vec<(String, f64)>, f64, Option<f64>, Option<u64>);
 
+/// The value of a derived condition given the conditions before it.
+fn derived_value(c: &Condition, before: &[(String, f64)]) -> f64 {
+    let known = |n: &str| before.iter().find(|(m, _)| m == n).map(|(_, x)| *x);
+    c.derived
+        .as_ref()
+        .and_then(|e| e.eval(&|_| None, &known))
+        .map_or(f64::NAN, crate::check::round_expression)
+}
+
+/// Whether condition values go together: zipped ones from one row of their lists, derived
+/// ones as their expression gives them (relative 1e-9).
+fn consistent(test: &Test, at: &[(String, f64)]) -> Result<(), String> {
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-300);
+    let get = |n: &str| at.iter().find(|(m, _)| m == n).map(|(_, x)| *x);
+    for group in &test.zip {
+        let rows: Vec<Option<usize>> = group
+            .iter()
+            .map(|n| {
+                let x = get(n)?;
+                test.conditions
+                    .get(n)?
+                    .values
+                    .iter()
+                    .position(|v| close(*v, x))
+            })
+            .collect();
+        if rows.windows(2).any(|w| w[0] != w[1]) {
+            return Err(format!(
+                "the zipped conditions {} take values of different rows",
+                group
+                    .iter()
+                    .map(|n| format!("`{n}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+    }
+    for (k, (name, x)) in at.iter().enumerate() {
+        let Some(c) = test.conditions.get(name).filter(|c| c.derived.is_some()) else {
+            continue;
+        };
+        let want = derived_value(c, &at[..k]);
+        if !close(want, *x) {
+            return Err(format!(
+                "condition `{name}` is {} here, but its expression gives {}",
+                super::trim_number(*x),
+                super::trim_number(want)
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Parse a measurement CSV: one column per test condition (`name [unit]`), `value [unit]`,
 /// optional `sd [unit]` and `n`; each value within `bounds` (a `kind` of response). Errors
 /// name the row and column.
@@ -957,7 +1021,9 @@ fn parse_measure_csv(
         return Err("the header has no `value` column".into());
     }
     for cname in test.conditions.keys() {
-        if test.conditions[cname].values.len() > 1 && !cols.iter().any(|c| &c.name == cname) {
+        let cond = &test.conditions[cname];
+        if cond.derived.is_none() && cond.values.len() > 1 && !cols.iter().any(|c| &c.name == cname)
+        {
             return Err(format!("the header has no column for condition `{cname}`"));
         }
     }
@@ -1005,9 +1071,13 @@ fn parse_measure_csv(
         for (cname, cond) in &test.conditions {
             match at.iter().find(|(n, _)| n == cname) {
                 Some(p) => ordered.push(p.clone()),
+                None if cond.derived.is_some() => {
+                    ordered.push((cname.clone(), derived_value(cond, &ordered)))
+                }
                 None => ordered.push((cname.clone(), cond.values[0])),
             }
         }
+        consistent(test, &ordered).map_err(|m| format!("line {lineno}: {m}"))?;
         rows.push((ordered, value.unwrap_or_default(), sd, n));
     }
     Ok(rows)

@@ -1045,6 +1045,7 @@ impl Checker<'_> {
             }
         }
         self.check_param_uses(&out);
+        self.check_expr_uses(&out);
         for (name, p) in &out {
             if p.used_by.is_empty() {
                 self.err(

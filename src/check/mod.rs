@@ -196,6 +196,10 @@ pub(crate) struct Checker<'a> {
     particles: IndexMap<String, Span>,
     broken: Vec<(String, String)>,
     uses: Vec<ParamUse>,
+    /// Arithmetic values that refer to parameters, checked once they are lowered.
+    expr_uses: Vec<values::ExprUse>,
+    /// The current test's zipped condition groups (`conditions zip(a, b)`).
+    zips: Vec<Vec<String>>,
     /// The current test's conditions while checking a test.
     conditions: IndexMap<String, spec::Condition>,
     condition_spans: IndexMap<String, Span>,
@@ -216,6 +220,8 @@ impl<'a> Checker<'a> {
             particles: IndexMap::new(),
             broken: file.broken.clone(),
             uses: Vec::new(),
+            expr_uses: Vec::new(),
+            zips: Vec::new(),
             conditions: IndexMap::new(),
             condition_spans: IndexMap::new(),
             after_syntax_error: false,

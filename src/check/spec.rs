@@ -120,6 +120,8 @@ pub enum Val {
     Fixed(f64),
     Param(String),
     Condition(String),
+    /// Arithmetic on literals, parameters and conditions (`5 * size * 3 mm`), SI.
+    Expr(Box<Expr>),
 }
 
 impl Val {
@@ -127,6 +129,107 @@ impl Val {
         match self {
             Val::Fixed(v) => Some(*v),
             _ => None,
+        }
+    }
+    /// The value, with parameters and conditions looked up (`None` where one has no value).
+    pub fn eval(
+        &self,
+        param: &dyn Fn(&str) -> Option<f64>,
+        condition: &dyn Fn(&str) -> Option<f64>,
+    ) -> Option<f64> {
+        match self {
+            Val::Fixed(x) => Some(*x),
+            Val::Param(p) => param(p),
+            Val::Condition(c) => condition(c),
+            Val::Expr(e) => e.eval(param, condition).map(round_expression),
+        }
+    }
+}
+
+/// An expression's value, rounded to 15 significant digits: `15 mm * 0.6` is the 9 mm it
+/// means (9 / 1000, as the literal `9 mm` is read), not 0.009000000000000001. The rounding
+/// goes through Rust's exact decimal formatting, the same on every machine.
+pub fn round_expression(x: f64) -> f64 {
+    if !x.is_finite() || x == 0.0 {
+        return x;
+    }
+    format!("{x:.14e}").parse().unwrap_or(x)
+}
+
+/// Arithmetic in a value, in SI (`Val::Expr`, derived conditions).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Expr {
+    Num(f64),
+    Param(String),
+    Condition(String),
+    Add(Box<Expr>, Box<Expr>),
+    Sub(Box<Expr>, Box<Expr>),
+    Mul(Box<Expr>, Box<Expr>),
+    Div(Box<Expr>, Box<Expr>),
+    Neg(Box<Expr>),
+    Min(Vec<Expr>),
+    Max(Vec<Expr>),
+    Sqrt(Box<Expr>),
+}
+
+impl Expr {
+    /// The exact value (not rounded; see [`round_expression`]).
+    pub fn eval(
+        &self,
+        param: &dyn Fn(&str) -> Option<f64>,
+        condition: &dyn Fn(&str) -> Option<f64>,
+    ) -> Option<f64> {
+        let e = |x: &Expr| x.eval(param, condition);
+        Some(match self {
+            Expr::Num(x) => *x,
+            Expr::Param(p) => param(p)?,
+            Expr::Condition(c) => condition(c)?,
+            Expr::Add(a, b) => e(a)? + e(b)?,
+            Expr::Sub(a, b) => e(a)? - e(b)?,
+            Expr::Mul(a, b) => e(a)? * e(b)?,
+            Expr::Div(a, b) => e(a)? / e(b)?,
+            Expr::Neg(a) => -e(a)?,
+            Expr::Min(xs) => xs
+                .iter()
+                .map(e)
+                .try_fold(f64::INFINITY, |m, x| Some(m.min(x?)))?,
+            Expr::Max(xs) => xs
+                .iter()
+                .map(e)
+                .try_fold(f64::NEG_INFINITY, |m, x| Some(m.max(x?)))?,
+            Expr::Sqrt(a) => e(a)?.sqrt(),
+        })
+    }
+    /// Spec text of the expression, numbers in SI: `0.015 * size`.
+    pub fn text(&self) -> String {
+        let bin = |a: &Expr, op: &str, b: &Expr| format!("({} {op} {})", a.text(), b.text());
+        let list = |xs: &[Expr]| xs.iter().map(Expr::text).collect::<Vec<_>>().join(", ");
+        match self {
+            Expr::Num(x) => format!("{x}"),
+            Expr::Param(n) | Expr::Condition(n) => n.clone(),
+            Expr::Add(a, b) => bin(a, "+", b),
+            Expr::Sub(a, b) => bin(a, "-", b),
+            Expr::Mul(a, b) => bin(a, "*", b),
+            Expr::Div(a, b) => bin(a, "/", b),
+            Expr::Neg(a) => format!("-{}", a.text()),
+            Expr::Min(xs) => format!("min({})", list(xs)),
+            Expr::Max(xs) => format!("max({})", list(xs)),
+            Expr::Sqrt(a) => format!("sqrt({})", a.text()),
+        }
+    }
+    /// The names it refers to: (is a parameter, name).
+    pub fn names(&self, out: &mut Vec<(bool, String)>) {
+        match self {
+            Expr::Num(_) => {}
+            Expr::Param(p) => out.push((true, p.clone())),
+            Expr::Condition(c) => out.push((false, c.clone())),
+            Expr::Add(a, b) | Expr::Sub(a, b) | Expr::Mul(a, b) | Expr::Div(a, b) => {
+                a.names(out);
+                b.names(out);
+            }
+            Expr::Neg(a) | Expr::Sqrt(a) => a.names(out),
+            Expr::Min(xs) | Expr::Max(xs) => xs.iter().for_each(|x| x.names(out)),
         }
     }
 }
@@ -175,6 +278,10 @@ pub struct Test {
     pub conditions: IndexMap<String, Condition>,
     /// What computes this test's responses.
     pub backend: Backend,
+    /// Groups of conditions that vary together, value by value (`conditions zip(a, b)`);
+    /// the others are crossed.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub zip: Vec<Vec<String>>,
     #[serde(skip)]
     pub span: Span,
 }
@@ -236,7 +343,12 @@ pub struct RecordedTable {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Condition {
     pub dim: Dim,
+    /// Every value it takes (for a derived condition: at every combination of the others).
     pub values: Vec<f64>,
+    /// `condition y = EXPR`: its value follows from the other conditions. Not part of the
+    /// serialised spec (a run's identity holds every condition's value anyway).
+    #[serde(skip)]
+    pub derived: Option<Expr>,
 }
 
 pub type Vec3 = [Val; 3];

@@ -31,8 +31,15 @@ impl Checker<'_> {
         // Conditions first: every other value of the test may refer to them.
         self.conditions.clear();
         self.condition_spans.clear();
+        self.zips.clear();
         for it in &t.items {
-            let TestItem::Condition { name, values, span } = it else {
+            let TestItem::Condition {
+                name,
+                values,
+                derived: None,
+                span,
+            } = it
+            else {
                 continue;
             };
             if let Some(first) = self.condition_spans.get(&name.name) {
@@ -49,6 +56,40 @@ impl Checker<'_> {
                 continue;
             }
             if let Some(c) = self.condition(name, values, *span) {
+                self.conditions.insert(name.name.clone(), c);
+                self.condition_spans.insert(name.name.clone(), name.span);
+            }
+        }
+        for it in &t.items {
+            if let TestItem::Property(p) = it {
+                if p.key.name == "conditions" {
+                    self.condition_zip(&p.value);
+                }
+            }
+        }
+        for it in &t.items {
+            let TestItem::Condition {
+                name,
+                derived: Some(e),
+                ..
+            } = it
+            else {
+                continue;
+            };
+            if let Some(first) = self.condition_spans.get(&name.name) {
+                self.err(
+                    Diagnostic::new(
+                        Code::Duplicate,
+                        name.span,
+                        format!("condition `{}` is defined twice", name.name),
+                    )
+                    .label("second definition")
+                    .also(*first, "first here")
+                    .help("keep one definition"),
+                );
+                continue;
+            }
+            if let Some(c) = self.derived_condition(name, e) {
                 self.conditions.insert(name.name.clone(), c);
                 self.condition_spans.insert(name.name.clone(), name.span);
             }
@@ -145,6 +186,7 @@ impl Checker<'_> {
                         responses.insert(name.name.clone(), r);
                     }
                 }
+                TestItem::Property(p) if p.key.name == "conditions" => {}
                 TestItem::Property(p) if p.key.name == "backend" => {
                     if let Some(first) = backend_span {
                         self.err(
@@ -173,7 +215,15 @@ impl Checker<'_> {
                         .help(
                             match did_you_mean(
                                 &p.key.name,
-                                ["body", "factory", "run", "response", "condition", "backend"],
+                                [
+                                    "body",
+                                    "factory",
+                                    "run",
+                                    "response",
+                                    "condition",
+                                    "conditions",
+                                    "backend",
+                                ],
                             ) {
                                 Some(s) => format!("did you mean `{s}`?"),
                                 None => {
@@ -234,6 +284,7 @@ impl Checker<'_> {
             &response_spans,
         );
         let conditions = std::mem::take(&mut self.conditions);
+        let zip = std::mem::take(&mut self.zips);
         self.condition_spans.clear();
         if self.diags.error_count() > errors_before {
             return None;
@@ -245,6 +296,7 @@ impl Checker<'_> {
             responses,
             conditions,
             backend: backend?,
+            zip,
             span: t.span,
         })
     }
@@ -495,7 +547,163 @@ impl Checker<'_> {
             }
             out.push(x);
         }
-        Some(Condition { dim, values: out })
+        Some(Condition {
+            dim,
+            values: out,
+            derived: None,
+        })
+    }
+
+    /// `condition y = EXPR`: typed against the conditions before it; its values are those
+    /// it takes at every combination of theirs.
+    fn derived_condition(&mut self, name: &ast::Ident, e: &ast::Value) -> Option<Condition> {
+        let what = format!("condition `{}`", name.name);
+        let (expr, dim) = self.typed_expr(e, Refs::Conditions, &what)?;
+        let mut values: Vec<f64> = Vec::new();
+        for env in self.condition_envs(4096) {
+            let Some(x) = expr.eval(&|_| None, &|c| env.get(c).copied()) else {
+                continue;
+            };
+            let x = crate::check::round_expression(x);
+            if !x.is_finite() {
+                let at: Vec<String> = env
+                    .iter()
+                    .map(|(n, x)| format!("{n} = {}", super::trim_number(*x)))
+                    .collect();
+                self.err(
+                    Diagnostic::new(
+                        Code::OutOfBounds,
+                        e.span,
+                        format!("{what} has no finite value at {}", at.join(", ")),
+                    )
+                    .label("not finite")
+                    .help("check for a division by zero or the square root of a negative number"),
+                );
+                return None;
+            }
+            if !values.contains(&x) {
+                values.push(x);
+            }
+        }
+        Some(Condition {
+            dim,
+            values,
+            derived: Some(expr),
+        })
+    }
+
+    /// `conditions zip(a, b, ...)`: the listed conditions vary together, value by value
+    /// (lists of one length); `conditions cross` (the default) says that all are crossed.
+    fn condition_zip(&mut self, v: &ast::Value) {
+        if v.as_ident().is_some_and(|i| i.name == "cross") {
+            return;
+        }
+        let ValueKind::Call(c) = &v.kind else {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    format!(
+                        "`conditions` takes `zip(a, b, ...)` or `cross`, found {}",
+                        v.describe()
+                    ),
+                )
+                .label("not a combination rule")
+                .help(
+                    "write `conditions zip(size, fill)` for lists that go together value by value",
+                ),
+            );
+            return;
+        };
+        if c.name.name != "zip" {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    c.name.span,
+                    format!("unknown combination `{}`", c.name.name),
+                )
+                .label("not `zip`")
+                .help("write `conditions zip(size, fill)`; conditions not zipped are crossed"),
+            );
+            return;
+        }
+        let mut group: Vec<String> = Vec::new();
+        let mut first: Option<(String, usize, Span)> = None;
+        for a in &c.args {
+            let Some(id) = a.value.as_ident().filter(|_| a.key.is_none()) else {
+                self.err(
+                    Diagnostic::new(Code::WrongValue, a.span, "`zip` lists condition names")
+                        .label("not a condition name")
+                        .help("write `conditions zip(size, fill)`"),
+                );
+                return;
+            };
+            let Some(cond) = self.conditions.get(&id.name) else {
+                let names: Vec<String> = self.conditions.keys().cloned().collect();
+                let names: Vec<&str> = names.iter().map(String::as_str).collect();
+                self.unknown(
+                    Code::UnknownName,
+                    "condition",
+                    id,
+                    &names,
+                    "declare it in the test: `condition NAME in [...]`",
+                );
+                return;
+            };
+            let n = cond.values.len();
+            if self
+                .zips
+                .iter()
+                .flatten()
+                .chain(&group)
+                .any(|g| *g == id.name)
+            {
+                self.err(
+                    Diagnostic::new(
+                        Code::Duplicate,
+                        id.span,
+                        format!("condition `{}` is zipped twice", id.name),
+                    )
+                    .label("already zipped")
+                    .help("name each condition in one `zip` only"),
+                );
+                return;
+            }
+            match &first {
+                Some((fname, m, fspan)) if *m != n => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            id.span,
+                            format!(
+                                "zipped conditions need lists of one length: `{}` has {n} values, `{fname}` {m}",
+                                id.name
+                            ),
+                        )
+                        .label(format!("{n} values"))
+                        .also(*fspan, format!("{m} values"))
+                        .help("give every zipped condition as many values, in matching order"),
+                    );
+                    return;
+                }
+                Some(_) => {}
+                None => first = Some((id.name.clone(), n, id.span)),
+            }
+            group.push(id.name.clone());
+        }
+        if group.len() < 2 {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    "`zip` needs two conditions or more",
+                )
+                .label("nothing to zip")
+                .help("write `conditions zip(size, fill)`"),
+            );
+            return;
+        }
+        self.zips.push(group);
     }
 
     fn body(
@@ -1286,7 +1494,7 @@ impl Checker<'_> {
         response_spans: &IndexMap<String, Span>,
     ) {
         // Evaluate at every combination of condition values (bounded).
-        let combos = condition_combinations(&self.conditions, 64);
+        let combos = self.condition_envs(64);
         for env in &combos {
             let at = |v: &Val| eval(v, env);
             for (fname, f) in factories {
@@ -1338,33 +1546,10 @@ impl Checker<'_> {
     }
 }
 
-type Env = IndexMap<String, f64>;
-
-fn condition_combinations(conds: &IndexMap<String, Condition>, limit: usize) -> Vec<Env> {
-    let mut out = vec![Env::new()];
-    for (name, c) in conds {
-        let mut next = Vec::new();
-        for env in &out {
-            for v in &c.values {
-                if next.len() >= limit {
-                    break;
-                }
-                let mut e = env.clone();
-                e.insert(name.clone(), *v);
-                next.push(e);
-            }
-        }
-        out = next;
-    }
-    out
-}
+use super::values::Env;
 
 fn eval(v: &Val, env: &Env) -> Option<f64> {
-    match v {
-        Val::Fixed(x) => Some(*x),
-        Val::Condition(c) => env.get(c).copied(),
-        Val::Param(_) => None,
-    }
+    v.eval(&|_| None, &|c| env.get(c).copied())
 }
 
 fn fixed3(v: &[Val; 3]) -> Option<[f64; 3]> {

@@ -101,6 +101,7 @@ fn val(v: &Val, scale: f64, unit: &str) -> String {
         Val::Fixed(x) if unit.is_empty() => num(*x / scale),
         Val::Fixed(x) => format!("{} {unit}", num(*x / scale)),
         Val::Param(p) | Val::Condition(p) => p.clone(),
+        Val::Expr(e) => e.text(),
     }
 }
 

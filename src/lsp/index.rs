@@ -188,8 +188,13 @@ impl Index {
                         TestItem::Factory(n) => self.block(&n.block, test),
                         TestItem::Run { block, .. } => self.block(block, test),
                         TestItem::Response { call, .. } => self.call(call, test, "response"),
-                        TestItem::Condition { name, values, .. } => {
-                            for v in values {
+                        TestItem::Condition {
+                            name,
+                            values,
+                            derived,
+                            ..
+                        } => {
+                            for v in values.iter().chain(derived) {
                                 self.value(v, test, &name.name);
                             }
                         }
@@ -262,6 +267,16 @@ impl Index {
             ValueKind::Record(args) => self.args(args, test, context),
             ValueKind::Str(_) => {}
             ValueKind::Path(p) => self.use_path(p, test, context),
+            ValueKind::Binary { lhs, rhs, .. } => {
+                self.value(lhs, test, context);
+                self.value(rhs, test, context);
+            }
+            ValueKind::Neg(x) | ValueKind::Paren(x) => self.value(x, test, context),
+            ValueKind::Func(_, xs) => {
+                for x in xs {
+                    self.value(x, test, context);
+                }
+            }
         }
     }
 

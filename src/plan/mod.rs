@@ -464,10 +464,11 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
     let t = spec.tests.get(test)?;
     let fid = spec.fidelities.get(fidelity)?;
     let point = crate::run::default_point(spec);
-    let val = |v: &Val| match v {
-        Val::Fixed(x) => *x,
-        Val::Param(p) => point.get(p).copied().unwrap_or(0.0),
-        Val::Condition(c) => t.conditions.get(c).map_or(0.0, |c| c.values[0]),
+    let val = |v: &Val| {
+        v.eval(&|p| point.get(p).copied(), &|c| {
+            t.conditions.get(c).map(|c| c.values[0])
+        })
+        .unwrap_or(0.0)
     };
     let (mut particles, mut spheres, mut min_tr) = (0usize, 0usize, f64::INFINITY);
     for f in t.factories.values() {

@@ -92,10 +92,18 @@ pub fn request(
     }
     let mut conditions = Vec::new();
     for (name, c) in &t.conditions {
-        let v = at
-            .iter()
-            .find(|(n, _)| n == name)
-            .map_or(c.values[0], |(_, v)| *v);
+        let given = at.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+        // A derived condition not given follows from the conditions before it.
+        let derived = c
+            .derived
+            .as_ref()
+            .filter(|_| given.is_none())
+            .and_then(|e| {
+                let known = |n: &str| conditions.iter().find(|(m, _)| m == n).map(|(_, x)| *x);
+                e.eval(&|_| None, &known)
+                    .map(crate::check::round_expression)
+            });
+        let v = derived.or(given).unwrap_or(c.values[0]);
         if !c
             .values
             .iter()
@@ -119,15 +127,10 @@ pub fn request(
 
 /// The value of a spec value under a request.
 pub fn resolve(v: &Val, req: &RunRequest) -> f64 {
-    match v {
-        Val::Fixed(x) => *x,
-        Val::Param(p) => req.point.get(p).copied().unwrap_or(f64::NAN),
-        Val::Condition(c) => req
-            .conditions
-            .iter()
-            .find(|(n, _)| n == c)
-            .map_or(f64::NAN, |(_, x)| *x),
-    }
+    v.eval(&|p| req.point.get(p).copied(), &|c| {
+        req.conditions.iter().find(|(n, _)| n == c).map(|(_, x)| *x)
+    })
+    .unwrap_or(f64::NAN)
 }
 
 pub mod campaign;

@@ -121,9 +121,11 @@ pub enum TestItem {
         call: Call,
         span: Span,
     },
+    /// `condition x in [...]` (`values`), or `condition y = EXPR` (`derived`, no values).
     Condition {
         name: Ident,
         values: Vec<Value>,
+        derived: Option<Value>,
         span: Span,
     },
     Property(Property),
@@ -171,6 +173,38 @@ pub enum ValueKind {
     Record(Vec<Arg>),
     Str(String),
     Path(Vec<Ident>),
+    /// `a + b`, `a - b`, `a * b`, `a / b`; `op` is where the operator is written.
+    Binary {
+        op: BinOp,
+        op_span: Span,
+        lhs: Box<Value>,
+        rhs: Box<Value>,
+    },
+    /// `-x` (a minus before a digit is the number's own sign).
+    Neg(Box<Value>),
+    /// `min(a, b, ...)`, `max(a, b, ...)`, `sqrt(x)`.
+    Func(Ident, Vec<Value>),
+    /// `(x)`, kept so the text can be shown as written.
+    Paren(Box<Value>),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BinOp {
+    Add,
+    Sub,
+    Mul,
+    Div,
+}
+
+impl BinOp {
+    pub fn symbol(self) -> &'static str {
+        match self {
+            BinOp::Add => "+",
+            BinOp::Sub => "-",
+            BinOp::Mul => "*",
+            BinOp::Div => "/",
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -207,7 +241,21 @@ impl Value {
             ValueKind::Str(_) => "a string",
             ValueKind::Path(p) if p.len() == 1 => "a name",
             ValueKind::Path(_) => "a dotted name",
+            ValueKind::Binary { .. }
+            | ValueKind::Neg(_)
+            | ValueKind::Func(..)
+            | ValueKind::Paren(_) => "an expression",
         }
+    }
+    /// Whether this value is arithmetic (more than a lone number or name).
+    pub fn is_expression(&self) -> bool {
+        matches!(
+            self.kind,
+            ValueKind::Binary { .. }
+                | ValueKind::Neg(_)
+                | ValueKind::Func(..)
+                | ValueKind::Paren(_)
+        )
     }
     /// The single identifier this value is, if it is one.
     pub fn as_ident(&self) -> Option<&Ident> {

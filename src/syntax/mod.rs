@@ -138,7 +138,15 @@ fn rule_name(rule: Rule) -> Option<&'static str> {
         Rule::condition => "`condition`",
         Rule::property | Rule::key | Rule::arg_key => "a property name",
         Rule::named_arg => "an argument",
-        Rule::value | Rule::arg | Rule::component => "a value",
+        Rule::value
+        | Rule::arg
+        | Rule::component
+        | Rule::expr
+        | Rule::term
+        | Rule::factor
+        | Rule::paren
+        | Rule::func => "a value",
+        Rule::reference => "a name",
         Rule::range => "a range (`low .. high`)",
         Rule::call | Rule::call_head | Rule::effect => "a call (`name(...)`)",
         Rule::call_args => "an argument or `)`",
@@ -455,6 +463,7 @@ impl L {
         let span = self.span(&p);
         let kind = match p.as_rule() {
             Rule::quantity => return self.quantity(p),
+            Rule::expr => return self.expr(p),
             Rule::range => {
                 let mut it = p.into_inner().map(|q| self.quantity(q));
                 let lo = it.next().unwrap_or_else(|| empty_value(span));
@@ -492,6 +501,95 @@ impl L {
             _ => ValueKind::List(Vec::new()),
         };
         Value { kind, span }
+    }
+    /// An expression; a lone number or name lowers to the plain value it always was.
+    fn expr(&self, p: Pair<Rule>) -> Value {
+        let span = self.span(&p);
+        match p.as_rule() {
+            Rule::expr | Rule::term => {
+                let mut it = p.into_inner();
+                let Some(first) = it.next() else {
+                    return empty_value(span);
+                };
+                let mut acc = self.expr(first);
+                while let (Some(op), Some(rhs)) = (it.next(), it.next()) {
+                    let rhs = self.expr(rhs);
+                    let op_kind = match op.as_str() {
+                        "+" => BinOp::Add,
+                        "-" => BinOp::Sub,
+                        "*" => BinOp::Mul,
+                        _ => BinOp::Div,
+                    };
+                    let s = acc.span.join(rhs.span);
+                    acc = Value {
+                        kind: ValueKind::Binary {
+                            op: op_kind,
+                            op_span: self.span(&op),
+                            lhs: Box::new(acc),
+                            rhs: Box::new(rhs),
+                        },
+                        span: s,
+                    };
+                }
+                acc
+            }
+            Rule::factor => {
+                let mut neg = false;
+                let mut inner = empty_value(span);
+                for q in p.into_inner() {
+                    match q.as_rule() {
+                        Rule::neg_op => neg = true,
+                        _ => inner = self.expr(q),
+                    }
+                }
+                if neg {
+                    Value {
+                        kind: ValueKind::Neg(Box::new(inner)),
+                        span,
+                    }
+                } else {
+                    inner
+                }
+            }
+            Rule::paren => {
+                let inner = p
+                    .into_inner()
+                    .next()
+                    .map(|q| self.expr(q))
+                    .unwrap_or_else(|| empty_value(span));
+                Value {
+                    kind: ValueKind::Paren(Box::new(inner)),
+                    span,
+                }
+            }
+            Rule::func => {
+                let mut name = Ident {
+                    name: String::new(),
+                    span,
+                };
+                let mut args = Vec::new();
+                for q in p.into_inner() {
+                    match q.as_rule() {
+                        Rule::func_head => {
+                            if let Some(n) = q.into_inner().next() {
+                                name = self.ident(n);
+                            }
+                        }
+                        _ => args.push(self.expr(q)),
+                    }
+                }
+                Value {
+                    kind: ValueKind::Func(name, args),
+                    span,
+                }
+            }
+            Rule::quantity => self.quantity(p),
+            Rule::reference => Value {
+                kind: ValueKind::Path(p.into_inner().map(|q| self.ident(q)).collect()),
+                span,
+            },
+            _ => empty_value(span),
+        }
     }
     fn quantity(&self, p: Pair<Rule>) -> Value {
         let span = self.span(&p);
@@ -735,16 +833,19 @@ fn lower_item(p: Pair<Rule>, base: usize) -> Item {
                             span: qspan,
                         };
                         let mut values = Vec::new();
+                        let mut derived = None;
                         for r in q.into_inner() {
                             match r.as_rule() {
                                 Rule::ident => cname = l.ident(r),
                                 Rule::list => values = r.into_inner().map(|v| l.value(v)).collect(),
+                                Rule::expr => derived = Some(l.expr(r)),
                                 _ => {}
                             }
                         }
                         items.push(TestItem::Condition {
                             name: cname,
                             values,
+                            derived,
                             span: qspan,
                         });
                     }
