@@ -15,6 +15,8 @@ use serde::ser::{self, Serialize};
 
 const QUICKSTART: &str = include_str!("../specs/quickstart.calib");
 const SUGARCANE: &str = include_str!("../specs/sugarcane_stl.calib");
+/// A spec written with arithmetic, derived and zipped conditions.
+const EXPRESSIONS: &str = include_str!("../examples/hidden_effect/user.calib");
 
 /// Grammar tokens, units, keywords, names and odd characters to insert.
 const TOKENS: &[&str] = &[
@@ -31,6 +33,12 @@ const TOKENS: &[&str] = &[
     "=",
     "~",
     "+",
+    "*",
+    "-",
+    "min(",
+    "sqrt(",
+    "zip(",
+    "conditions",
     ".",
     "\"",
     "#",
@@ -510,4 +518,174 @@ fn caret_glued_to_a_parsed_item_does_not_panic() {
     assert!(diags
         .iter()
         .any(|d| d.code.as_str() == "E0001" || d.code.as_str() == "E0002"));
+}
+
+// ---- the expression grammar
+
+/// A random expression: its text, and its value when it is made of plain numbers only
+/// (computed here independently of the checker, in the order the grammar gives: `*` and
+/// `/` before `+` and `-`, left to right).
+#[derive(Clone, Debug)]
+struct ExprCase {
+    text: String,
+    value: Option<f64>,
+    /// A `+` or `-` at the top: in parentheses on the right of another.
+    sum: bool,
+}
+
+fn expr_case() -> impl Strategy<Value = ExprCase> {
+    let leaf = prop_oneof![
+        (1u32..50).prop_map(|n| ExprCase {
+            text: n.to_string(),
+            value: Some(f64::from(n)),
+            sum: false,
+        }),
+        (1u32..50).prop_map(|n| ExprCase {
+            text: format!("{}.5", n),
+            value: Some(f64::from(n) + 0.5),
+            sum: false,
+        }),
+        prop::sample::select(&["size", "2 mm", "fill", "3 g", "x1", "nope", "0.2 s"][..]).prop_map(
+            |t| ExprCase {
+                text: t.to_string(),
+                value: None,
+                sum: false,
+            }
+        ),
+    ];
+    leaf.prop_recursive(4, 24, 3, |inner| {
+        prop_oneof![
+            (
+                inner.clone(),
+                prop::sample::select(&["*", "/"][..]),
+                inner.clone()
+            )
+                .prop_map(|(a, op, b)| {
+                    // Both sides in parentheses, so the value follows without precedence.
+                    let value = match (a.value, b.value) {
+                        (Some(x), Some(y)) if op == "*" => Some(x * y),
+                        (Some(x), Some(y)) => Some(x / y),
+                        _ => None,
+                    };
+                    ExprCase {
+                        text: format!("({}) {op} ({})", a.text, b.text),
+                        value,
+                        sum: false,
+                    }
+                }),
+            (
+                inner.clone(),
+                prop::sample::select(&["+", "-"][..]),
+                inner.clone()
+            )
+                .prop_map(|(a, op, b)| {
+                    let value = match (a.value, b.value) {
+                        (Some(x), Some(y)) if op == "+" => Some(x + y),
+                        (Some(x), Some(y)) => Some(x - y),
+                        _ => None,
+                    };
+                    // Left to right: a sum on the right goes in parentheses.
+                    let rhs = if b.sum {
+                        format!("({})", b.text)
+                    } else {
+                        b.text
+                    };
+                    ExprCase {
+                        text: format!("{} {op} {rhs}", a.text),
+                        value,
+                        sum: true,
+                    }
+                }),
+            inner.clone().prop_map(|a| ExprCase {
+                value: a.value.map(|x| -x),
+                text: format!("-({})", a.text),
+                sum: false,
+            }),
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| ExprCase {
+                value: a.value.zip(b.value).map(|(x, y)| x.max(y)),
+                text: format!("max({}, {})", a.text, b.text),
+                sum: false,
+            }),
+            inner.clone().prop_map(|a| ExprCase {
+                value: a.value.map(f64::sqrt),
+                text: format!("sqrt({})", a.text),
+                sum: false,
+            }),
+        ]
+    })
+}
+
+/// A spec with the expression in a condition's list, a derived condition, a body
+/// dimension and an interaction value.
+fn expression_spec(e: &str) -> String {
+    format!(
+        r#"study "fuzz" {{ seed 1 }}
+material glass {{ density 2500 kg/m3  poisson 0.25  shear_modulus 1 MPa }}
+material steel {{ density 7850 kg/m3  poisson 0.3   shear_modulus 79 GPa }}
+particle bead {{ material glass  shape sphere(diameter 2 mm) }}
+contact hertz_mindlin + rolling(constant_torque)
+parameter x1 in 0.2 .. 0.4
+interaction default {{ restitution 0.5  static_friction 0.5  rolling_friction {e} }}
+interaction glass ~ glass {{ restitution 0.5  static_friction x1 }}
+test pour {{
+  condition k in [{e}]
+  condition size in [1, 2]
+  condition fill in [10 g, 20 g]
+  conditions zip(size, fill)
+  condition d = {e}
+  body funnel cone(top 60 mm, bottom 10 mm, height 50 mm) {{ material steel  at (0, 0, 60) mm }}
+  body cup    cylinder(diameter {e}, height 10 mm) {{ material steel }}
+  factory f {{ region funnel.top  feed bead(mass {e}, rate 40 g/s) }}
+  run {{ end settled(max 3 s) }}
+  response angle = repose_angle(on cup)
+}}
+"#
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+
+    /// Any expression in any place: the invariants hold, the formatter keeps the
+    /// diagnostics, and an expression of plain numbers is folded to its value (relative
+    /// 1e-12: the checker rounds an expression to 15 significant digits).
+    #[test]
+    fn expressions_anywhere(e in expr_case()) {
+        let src = expression_spec(&e.text);
+        invariants(&src)?;
+        let formatted = calib::syntax::format::format(&src);
+        if let Ok(f) = &formatted {
+            let a: Vec<String> = check(&src, &NoFiles).1.into_sorted().iter().map(|d| d.message.clone()).collect();
+            let b: Vec<String> = check(f, &NoFiles).1.into_sorted().iter().map(|d| d.message.clone()).collect();
+            prop_assert_eq!(a, b, "formatting changed the diagnostics of {:?}", e.text);
+        }
+        let (file, diags) = calib::syntax::parse(&src);
+        prop_assert!(!diags.has_errors(), "{:?} does not parse: {:?}", e.text, diags);
+        prop_assert!(!file.items.is_empty());
+        let single = format!(
+            "study \"s\" {{ seed 1 }}\ntest t {{\n  condition k in [{}]\n}}\n",
+            e.text
+        );
+        if let Some(want) = e.value.filter(|v| v.is_finite()) {
+            let (file, _) = calib::syntax::parse(&single);
+            prop_assert!(!file.items.is_empty());
+            let (_, diags) = check(&src, &NoFiles);
+            let k_errors = diags.iter().any(|d| d.message.contains("condition `k`"));
+            if !k_errors {
+                // The condition `k` of a test that checks clean holds the value.
+                if let (Some(spec), _) = check(&src.replace(&format!("rolling_friction {}", e.text), "rolling_friction 0.1")
+                    .replace(&format!("diameter {}, height 10", e.text), "diameter 40 mm, height 10")
+                    .replace(&format!("mass {}, rate", e.text), "mass 20 g, rate")
+                    .replace(&format!("condition d = {}", e.text), "condition d = 2 * size"), &NoFiles) {
+                    let got = spec.tests["pour"].conditions["k"].values[0];
+                    prop_assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-300), "{} = {} but the checker says {}", e.text, want, got);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn mutated_expression_spec(edits in prop::collection::vec(edit(), 1..5)) {
+        invariants(&apply(EXPRESSIONS, &edits))?;
+    }
 }

@@ -55,9 +55,12 @@ impl Checker<'_> {
                 );
                 continue;
             }
-            if let Some(c) = self.condition(name, values, *span) {
-                self.conditions.insert(name.name.clone(), c);
-                self.condition_spans.insert(name.name.clone(), name.span);
+            match self.condition(name, values, *span) {
+                Some(c) => {
+                    self.conditions.insert(name.name.clone(), c);
+                    self.condition_spans.insert(name.name.clone(), name.span);
+                }
+                None => self.broken.push(("condition".into(), name.name.clone())),
             }
         }
         for it in &t.items {
@@ -89,9 +92,12 @@ impl Checker<'_> {
                 );
                 continue;
             }
-            if let Some(c) = self.derived_condition(name, e) {
-                self.conditions.insert(name.name.clone(), c);
-                self.condition_spans.insert(name.name.clone(), name.span);
+            match self.derived_condition(name, e) {
+                Some(c) => {
+                    self.conditions.insert(name.name.clone(), c);
+                    self.condition_spans.insert(name.name.clone(), name.span);
+                }
+                None => self.broken.push(("condition".into(), name.name.clone())),
             }
         }
         let mut bodies: IndexMap<String, Body> = IndexMap::new();

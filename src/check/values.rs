@@ -212,7 +212,7 @@ impl Checker<'_> {
     /// Report a name that is no parameter or condition that `refs` allows here.
     fn unknown_ref(&mut self, id: &crate::syntax::ast::Ident, dim: Dim, what: &str, refs: Refs) {
         let name = id.name.as_str();
-        if self.is_broken("parameter", name) {
+        if self.is_broken("parameter", name) || self.is_broken("condition", name) {
             return;
         }
         let (code, kind, candidates): (Code, &str, Vec<String>) = match refs {
@@ -388,6 +388,15 @@ fn display_unit(v: &Value, dim: Dim) -> (f64, String) {
     (1.0, String::new())
 }
 
+/// ` m`, ` kg·m^-3`: the SI unit of a dimension after a number (empty when dimensionless).
+fn si_unit(dim: Dim) -> String {
+    if dim == Dim::NONE {
+        String::new()
+    } else {
+        format!(" {dim}")
+    }
+}
+
 fn example(dim: Dim) -> String {
     match dim.example_unit() {
         "" => "write a plain number, e.g. `0.5`".to_string(),
@@ -509,9 +518,10 @@ impl Checker<'_> {
                         Code::OutOfBounds,
                         v.span,
                         format!(
-                            "{what} must be {}, but this expression is {} at {}",
+                            "{what} must be {}, but this expression is {}{} at {}",
                             bounds.describe(1.0),
                             super::trim_number(x),
+                            si_unit(dim),
                             at.join(", ")
                         ),
                     )
