@@ -308,12 +308,47 @@ impl Checker<'_> {
                 .and_then(|p| self.material_ref(&p.value));
             let shape = self
                 .required(&props, "shape", &what, "sphere(diameter 1 mm)")
-                .and_then(|p| self.shape(&p.value));
-            if let (Some(material), Some(shape)) = (material, shape) {
-                out.insert(n.name.name.clone(), ParticleType { material, shape });
+                .and_then(|p| self.particle_shape(&p.value));
+            if let (Some(material), Some((shape, sizes))) = (material, shape) {
+                out.insert(
+                    n.name.name.clone(),
+                    ParticleType {
+                        material,
+                        shape,
+                        sizes,
+                    },
+                );
             }
         }
         out
+    }
+
+    /// A particle's shape, and its size distribution when the sphere's size is one.
+    fn particle_shape(&mut self, v: &ast::Value) -> Option<(Shape, Vec<SizeClass>)> {
+        if let ValueKind::Call(call) = &v.kind {
+            if call.name.name == "sphere" {
+                let dist = ["diameter", "radius"].into_iter().find_map(|k| {
+                    let a = call.named(k)?;
+                    let ValueKind::Call(d) = &a.value.kind else {
+                        return None;
+                    };
+                    super::sizes::DISTRIBUTIONS
+                        .contains(&d.name.name.as_str())
+                        .then_some((k, d))
+                });
+                if let Some((key, d)) = dist {
+                    self.args_only(call, &["diameter", "radius"], "sphere");
+                    if call.named("diameter").is_some() && call.named("radius").is_some() {
+                        self.radius_arg(call, "sphere");
+                        return None;
+                    }
+                    let half = if key == "diameter" { 0.5 } else { 1.0 };
+                    let (smallest, classes) = self.size_distribution(d, key)?;
+                    return Some((Shape::Sphere { radius: smallest * half }, classes));
+                }
+            }
+        }
+        self.shape(v).map(|s| (s, Vec::new()))
     }
 
     fn shape(&mut self, v: &ast::Value) -> Option<Shape> {

@@ -5,6 +5,7 @@
 mod design;
 mod items;
 mod liggghts;
+mod sizes;
 pub mod spec;
 mod tests;
 mod values;

@@ -72,7 +72,23 @@ pub struct Material {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ParticleType {
     pub material: String,
+    /// For a size distribution: the shape of its smallest class.
     pub shape: Shape,
+    /// A size distribution (empty: every particle is `shape`). Each insertion draws a
+    /// class from the run's seeded stream with its number fraction.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sizes: Vec<SizeClass>,
+}
+
+/// One class of a particle size distribution.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SizeClass {
+    /// Size relative to the type's `shape` (≥ 1: the shape is the smallest class).
+    pub scale: f64,
+    /// Fraction of the particles (sums to 1 over the classes).
+    pub number: f64,
+    /// Fraction of the mass (sums to 1 over the classes).
+    pub mass: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -57,6 +57,7 @@ codes! {
     MeasureCondition = "E0702", Error, "measurement at an unknown condition";
     FileNotFound = "E0801", Error, "file not found";
     MeasureFile = "E0802", Error, "malformed measurement file";
+    SizeTable = "E0803", Error, "malformed size table";
     LiggghtsNoJkr = "E0901", Error, "LIGGGHTS has no JKR cohesion";
     LiggghtsUnsupported = "E0902", Error, "feature the LIGGGHTS backend cannot translate";
 }
