@@ -327,3 +327,64 @@ fn rolling_over_a_convex_ridge_is_one_contact() {
         assert!((got[0].overlap - expect).abs() < TOL, "at x = {}", c.x);
     }
 }
+
+/// The grid index against testing every triangle, on a rough 39 762-triangle surface
+/// (141 × 141 squares of 1 mm, heights random in ±0.3 mm, like the rough pedestal top of
+/// the sugarcane study) and 3 000 random spheres of 1 mm around it with a 0.2 mm reach:
+/// the same contacts, bit for bit (point, normal, overlap, feature), in the same number.
+/// Where a touch at a shared edge or vertex is reported once, the two searches may keep
+/// it through different triangles (the first visited): such contacts must agree in point
+/// and normal to the mesh tolerance (1e-9 of the mesh size) instead.
+#[test]
+fn grid_index_matches_brute_force_on_rough_mesh() {
+    let n = 141;
+    let h = 1e-3;
+    let mut s: u64 = 987654321;
+    let mut rnd = move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let z: Vec<f64> = (0..(n + 1) * (n + 1))
+        .map(|_| 3e-4 * (2.0 * rnd() - 1.0))
+        .collect();
+    let p = |i: usize, j: usize| Vec3::new(i as f64 * h, j as f64 * h, z[i * (n + 1) + j]);
+    let mut tris = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            tris.push([p(i, j), p(i + 1, j), p(i + 1, j + 1)]);
+            tris.push([p(i, j), p(i + 1, j + 1), p(i, j + 1)]);
+        }
+    }
+    let m = Mesh::from_triangles(tris).unwrap();
+    assert!(m.len() > 39_000);
+    let size = n as f64 * h;
+    let (mut touched, mut exact) = (0, 0);
+    for _ in 0..3000 {
+        let c = Vec3::new(size * rnd(), size * rnd(), 1.5e-3 * (2.0 * rnd() - 1.0));
+        let (r, reach) = (1e-3, 2e-4);
+        let mut grid = Vec::new();
+        m.contacts(&c, r, reach, &mut grid);
+        let mut brute = Vec::new();
+        m.contacts_brute_force(&c, r, reach, &mut brute);
+        assert_eq!(grid.len(), brute.len(), "at {c:?}: {grid:?} vs {brute:?}");
+        touched += usize::from(!grid.is_empty());
+        for g in &grid {
+            if brute.contains(g) {
+                exact += 1;
+                continue;
+            }
+            let tol = 1e-9 * (1.0 + size);
+            let near = brute
+                .iter()
+                .any(|b| (b.point - g.point).norm() <= tol && (b.normal - g.normal).norm() <= 1e-9);
+            assert!(near, "at {c:?}: grid contact {g:?} not in {brute:?}");
+        }
+    }
+    eprintln!("{touched} of 3000 spheres touch; {exact} contacts bit-identical");
+    assert!(
+        touched > 1000,
+        "too few spheres touch the surface: {touched}"
+    );
+}

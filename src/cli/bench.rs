@@ -9,7 +9,7 @@
 //! timed; the S timed steps are falling and settling.
 
 use super::Format;
-use crate::dem::geometry::{Plane, Surface, Vec3, WallContact};
+use crate::dem::geometry::{Mesh, Plane, Surface, Vec3, WallContact};
 use crate::dem::{
     ContactModel, Factory, FactoryItem, Interaction, Material, Region, Rolling, RunControl,
     RunOptions, Scene, Shape, Simulation, Template, Timestep, WallSpec,
@@ -41,6 +41,21 @@ pub struct Args {
     /// Verlet skin in particle radii (LIGGGHTS' input uses 1 mm = 1 radius).
     #[arg(long, default_value_t = 1.0)]
     pub skin: f64,
+    /// The case: `pour` (spheres, the LIGGGHTS peer case) or `rods` (the sugarcane straw:
+    /// five-sphere rods 5.5 mm x 2 mm, `--particles` spheres, at 20 % of the Rayleigh step).
+    #[arg(long, value_enum, default_value_t = Preset::Pour)]
+    pub preset: Preset,
+    /// The floor as a flat triangle mesh of at least this many triangles over the tube's
+    /// square (0: the analytic plane): what a mesh wall costs beside a flat one.
+    #[arg(long, default_value_t = 0)]
+    pub floor_triangles: usize,
+}
+
+/// Bench cases.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    Pour,
+    Rods,
 }
 
 /// Inner side of a vertical cylinder of radius `radius` about the local z axis (particles
@@ -139,17 +154,81 @@ pub fn pour_scene(n: usize, cell_radii: f64, skin_radii: f64) -> Scene {
     }
 }
 
+/// The rod pour for `n` spheres (n / 5 rods): the straw of `specs/sugarcane_stl.calib`
+/// (tail stem: 600 kg/m³, G = 0.5 MPa, ν = 0.4; rods 5.5 mm × 2 mm of five spheres;
+/// e = 0.5, μs = 0.45, μr = 0.14 constant torque; 20 % of the Rayleigh step), poured from
+/// rest into the same tube-on-a-plate as [`pour_scene`], the tube sized to the rods' volume.
+pub fn rods_scene(n: usize, cell_radii: f64, skin_radii: f64) -> Scene {
+    let rods = (n / 5).max(1);
+    let rcyl = 0.020 * (rods as f64 / 1000.0).cbrt();
+    let mut scene = pour_scene(2000, cell_radii, skin_radii);
+    let mat = Material {
+        name: "tail_stem".into(),
+        density: 600.0,
+        poisson: 0.4,
+        shear_modulus: 0.5e6,
+    };
+    let shape = Shape::cylinder(5.5e-3, 2e-3, 5);
+    let mass = match &shape {
+        Shape::Clump { spheres } => crate::dem::shape::clump_props(spheres, mat.density).mass,
+        Shape::Sphere { .. } => 0.0,
+    };
+    scene.materials = vec![mat];
+    scene.interactions[0].static_friction = 0.45;
+    scene.interactions[0].rolling_friction = 0.14;
+    scene.templates = vec![Template {
+        name: "rod".into(),
+        material: 0,
+        shape,
+    }];
+    scene.walls[1] = WallSpec::fixed("cylinder", Arc::new(Tube { radius: rcyl }), 0);
+    scene.factories[0].region = Region::Cylinder {
+        centre: [0.0, 0.0],
+        radius: rcyl - 1e-4,
+        z_min: 1e-4,
+        z_max: 5.0 * rcyl,
+    };
+    scene.factories[0].items[0].mass = rods as f64 * mass;
+    scene.factories[0].random_orientation = true;
+    scene.run.timestep = Timestep::RayleighFraction(0.2);
+    scene
+}
+
+/// The square |x|, |y| ≤ `half` at z = 0 as k × k squares of two triangles, 2k² ≥ `n`.
+fn flat_mesh(half: f64, n: usize) -> Result<Mesh, String> {
+    let k = ((n as f64 / 2.0).sqrt().ceil() as usize).max(1);
+    let h = 2.0 * half / k as f64;
+    let p = |i: usize, j: usize| Vec3::new(-half + i as f64 * h, -half + j as f64 * h, 0.0);
+    let mut tris = Vec::with_capacity(2 * k * k);
+    for i in 0..k {
+        for j in 0..k {
+            tris.push([p(i, j), p(i + 1, j), p(i + 1, j + 1)]);
+            tris.push([p(i, j), p(i + 1, j + 1), p(i, j + 1)]);
+        }
+    }
+    Mesh::from_triangles(tris).map_err(|e| e.to_string())
+}
+
 struct One {
     psteps: f64,
     wall_s: f64,
     bed: f64,
     rebuilds: u64,
     particles: usize,
+    spheres: usize,
     pairs: (usize, usize, usize),
 }
 
 fn one(args: &Args) -> Result<One, String> {
-    let scene = pour_scene(args.particles, args.cell, args.skin);
+    let mut scene = match args.preset {
+        Preset::Pour => pour_scene(args.particles, args.cell, args.skin),
+        Preset::Rods => rods_scene(args.particles, args.cell, args.skin),
+    };
+    if args.floor_triangles > 0 {
+        let half = scene.walls[1].surface.bounds().1.x * 1.05;
+        scene.walls[0] =
+            WallSpec::fixed("plate", Arc::new(flat_mesh(half, args.floor_triangles)?), 0);
+    }
     let opts = RunOptions {
         threads: args.threads,
         seed: 0,
@@ -165,11 +244,12 @@ fn one(args: &Args) -> Result<One, String> {
     let n = snap.bodies.len();
     let bed = snap.bodies.iter().map(|b| b.position[2]).sum::<f64>() / n.max(1) as f64;
     Ok(One {
-        psteps: n as f64 * args.steps as f64 / wall_s,
+        psteps: snap.spheres.len() as f64 * args.steps as f64 / wall_s,
         wall_s,
         bed,
         rebuilds: sim.neighbour_rebuilds() - r0,
         particles: n,
+        spheres: snap.spheres.len(),
         pairs: sim.pair_counts(),
     })
 }
@@ -193,11 +273,15 @@ pub fn run(args: &Args) -> ExitCode {
     ps.sort_by(f64::total_cmp);
     let median = ps[ps.len() / 2];
     let last = &runs[runs.len() - 1];
+    let case = match args.preset {
+        Preset::Pour => "pour",
+        Preset::Rods => "rods",
+    };
     match args.format {
         Format::Human => {
             println!(
-                "calib bench: pour, {} spheres, {} steps, {} thread(s)",
-                last.particles, args.steps, args.threads
+                "calib bench: {}, {} spheres in {} particles, {} steps, {} thread(s)",
+                case, last.spheres, last.particles, args.steps, args.threads
             );
             println!(
                 "particle_steps_per_s  {:.3e}  (median of {})",
@@ -205,6 +289,12 @@ pub fn run(args: &Args) -> ExitCode {
                 runs.len()
             );
             println!("wall_s                {:.3}", last.wall_s);
+            if args.floor_triangles > 0 {
+                println!(
+                    "floor                 mesh of >= {} triangles",
+                    args.floor_triangles
+                );
+            }
             println!("mean_bed_height_mm    {:.3}", last.bed * 1e3);
             println!("neighbour_rebuilds    {}", last.rebuilds);
             println!("pairs_listed          {}", last.pairs.0);
@@ -213,7 +303,9 @@ pub fn run(args: &Args) -> ExitCode {
         }
         Format::Json => {
             let v = serde_json::json!({
-                "case": "pour",
+                "case": case,
+                "spheres": last.spheres,
+                "floor_triangles": args.floor_triangles,
                 "particles": last.particles,
                 "steps": args.steps,
                 "threads": args.threads,

@@ -5,7 +5,10 @@
 //! vectors. Everything is validated by [`crate::dem::Simulation::new`], which returns a
 //! [`SimError`](crate::dem::SimError) for a bad scene instead of panicking.
 
+use super::contact::PairLaw;
+use super::engine::SimError;
 use super::geometry::{Motion, Surface};
+use super::shape::{clump_props, sphere_props, MassProps};
 use nalgebra::UnitQuaternion;
 use std::sync::Arc;
 
@@ -371,5 +374,277 @@ impl Scene {
             it.surface_energy *= k;
         }
         Some(s)
+    }
+}
+
+/// What validating a scene derives from it: per-template mass properties and materials,
+/// the pair-law table, the size range, the time step.
+pub(crate) struct Checked {
+    pub props: Vec<MassProps>,
+    pub tmpl_mat: Vec<u16>,
+    /// Laws by `a * nmat + b` (pairs that cannot touch hold a zero law).
+    pub laws: Vec<PairLaw>,
+    /// Smallest sphere radius (1 m without templates), largest.
+    pub r_min: f64,
+    pub r_max: f64,
+    /// Rayleigh time step of the smallest sphere (∞ without templates).
+    pub rayleigh: f64,
+    /// Largest JKR separation at which a contact persists.
+    pub gap: f64,
+    pub dt: f64,
+}
+
+fn bad(msg: impl Into<String>) -> SimError {
+    SimError::InvalidScene(msg.into())
+}
+
+fn finite_pos(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+impl Scene {
+    /// Validates the scene (a [`SimError::InvalidScene`] naming the first bad item,
+    /// never a panic) and derives what the engine needs from it.
+    pub(crate) fn check(&self) -> Result<Checked, SimError> {
+        let scene = self;
+        let nmat = scene.materials.len();
+        for (k, m) in scene.materials.iter().enumerate() {
+            let valid = finite_pos(m.density)
+                && finite_pos(m.shear_modulus)
+                && m.poisson > -1.0
+                && m.poisson < 0.5;
+            if !valid {
+                return Err(bad(format!(
+                    "material {k} '{}': density and shear modulus must be positive, Poisson ratio in (−1, 0.5)",
+                    m.name
+                )));
+            }
+        }
+        if !scene.gravity.iter().all(|g| g.is_finite()) {
+            return Err(bad("gravity must be finite"));
+        }
+        // Templates.
+        let mut props = Vec::new();
+        let mut tmpl_mat = Vec::new();
+        let mut r_min = f64::INFINITY;
+        let mut r_max: f64 = 0.0;
+        let mut rayleigh = f64::INFINITY;
+        for (k, t) in scene.templates.iter().enumerate() {
+            let m = scene.materials.get(t.material).ok_or_else(|| {
+                bad(format!(
+                    "template {k} '{}': no material {}",
+                    t.name, t.material
+                ))
+            })?;
+            let spheres: Vec<([f64; 3], f64)> = match &t.shape {
+                Shape::Sphere { radius } => vec![([0.0; 3], *radius)],
+                Shape::Clump { spheres } => spheres.clone(),
+            };
+            if spheres.is_empty() || spheres.len() > u32::MAX as usize / 2 {
+                return Err(bad(format!(
+                    "template {k} '{}': a clump needs at least one sphere",
+                    t.name
+                )));
+            }
+            for (c, r) in &spheres {
+                if !finite_pos(*r) || !c.iter().all(|x| x.is_finite()) {
+                    return Err(bad(format!(
+                        "template {k} '{}': sphere radii must be positive and offsets finite",
+                        t.name
+                    )));
+                }
+                r_min = r_min.min(*r);
+                r_max = r_max.max(*r);
+                let tr = std::f64::consts::PI * r * (m.density / m.shear_modulus).sqrt()
+                    / (0.1631 * m.poisson + 0.8766);
+                rayleigh = rayleigh.min(tr);
+            }
+            props.push(match &t.shape {
+                Shape::Sphere { radius } => sphere_props(*radius, m.density),
+                Shape::Clump { spheres } => clump_props(spheres, m.density),
+            });
+            tmpl_mat.push(t.material as u16);
+        }
+        if nmat > u16::MAX as usize || scene.templates.len() > u16::MAX as usize {
+            return Err(bad("too many materials or templates"));
+        }
+        for (k, w) in scene.walls.iter().enumerate() {
+            if w.material >= nmat {
+                return Err(bad(format!(
+                    "wall {k} '{}': no material {}",
+                    w.name, w.material
+                )));
+            }
+            if !w.position.iter().all(|x| x.is_finite()) {
+                return Err(bad(format!(
+                    "wall {k} '{}': position must be finite",
+                    w.name
+                )));
+            }
+        }
+        if scene.walls.len() > 64 {
+            return Err(bad("at most 64 walls"));
+        }
+        // Interaction table.
+        let mut laws = vec![None; nmat * nmat];
+        for (k, it) in scene.interactions.iter().enumerate() {
+            if it.a >= nmat || it.b >= nmat {
+                return Err(bad(format!("interaction {k}: material index out of range")));
+            }
+            let nonneg = |x: f64| x >= 0.0 && x.is_finite();
+            let valid = it.restitution > 0.0
+                && it.restitution <= 1.0
+                && nonneg(it.static_friction)
+                && nonneg(it.rolling_friction)
+                && nonneg(it.surface_energy);
+            if !valid {
+                return Err(bad(format!(
+                    "interaction {k} ({} ~ {}): restitution in (0, 1], friction, rolling friction and surface energy ≥ 0",
+                    scene.materials[it.a].name, scene.materials[it.b].name
+                )));
+            }
+            let law = PairLaw::new(
+                &scene.materials[it.a],
+                &scene.materials[it.b],
+                it,
+                scene.contact.jkr,
+            );
+            laws[it.a * nmat + it.b] = Some(law);
+            laws[it.b * nmat + it.a] = Some(law);
+        }
+        let mut needed = Vec::new();
+        for a in &tmpl_mat {
+            for b in &tmpl_mat {
+                needed.push((*a as usize, *b as usize));
+            }
+            for w in &scene.walls {
+                needed.push((*a as usize, w.material));
+            }
+        }
+        let mut gap: f64 = 0.0;
+        for (a, b) in needed {
+            match laws[a * nmat + b] {
+                None => {
+                    return Err(bad(format!(
+                        "no interaction given for materials '{}' ~ '{}'",
+                        scene.materials[a].name, scene.materials[b].name
+                    )))
+                }
+                Some(l) => gap = gap.max(-l.jkr_critical_overlap(r_max)),
+            }
+        }
+        let laws: Vec<PairLaw> = laws
+            .into_iter()
+            .map(|l| {
+                l.unwrap_or(PairLaw {
+                    e_star: 0.0,
+                    g_star: 0.0,
+                    damp: 0.0,
+                    mu: 0.0,
+                    mu_r: 0.0,
+                    gamma: 0.0,
+                    t_over_n: 0.0,
+                })
+            })
+            .collect();
+        let rc = &scene.run;
+        let dt = match rc.timestep {
+            Timestep::Absolute(dt) => dt,
+            Timestep::RayleighFraction(f) => {
+                if !(f > 0.0 && f <= 1.0) {
+                    return Err(bad("time step fraction of Rayleigh must be in (0, 1]"));
+                }
+                if !rayleigh.is_finite() {
+                    return Err(bad(
+                        "a Rayleigh time step needs at least one particle template",
+                    ));
+                }
+                f * rayleigh
+            }
+        };
+        if !finite_pos(dt) {
+            return Err(bad("time step must be positive"));
+        }
+        if !(rc.end_time >= 0.0 && rc.end_time.is_finite()) {
+            return Err(bad("end time must be finite and ≥ 0"));
+        }
+        let skin_ok = rc.skin_radii >= 0.0 && rc.skin_radii.is_finite();
+        if !finite_pos(rc.cell_size_radii) || !skin_ok {
+            return Err(bad("cell size must be positive and skin ≥ 0"));
+        }
+        if !finite_pos(rc.max_overlap_fraction) || !finite_pos(rc.max_speed) {
+            return Err(bad("stability limits must be positive"));
+        }
+        if let Some(s) = rc.settle {
+            if !(s.threshold >= 0.0 && s.window >= 0.0 && s.window.is_finite()) {
+                return Err(bad("settle threshold and window must be ≥ 0"));
+            }
+        }
+        for (k, f) in scene.factories.iter().enumerate() {
+            for it in &f.items {
+                if it.template >= scene.templates.len() {
+                    return Err(bad(format!("factory {k}: no template {}", it.template)));
+                }
+                if !(it.mass >= 0.0 && it.mass.is_finite())
+                    || it.rate.is_some_and(|r| !finite_pos(r))
+                {
+                    return Err(bad(format!(
+                        "factory {k}: mass must be ≥ 0 and rate positive"
+                    )));
+                }
+            }
+            let ok = match f.region {
+                Region::Box { min, max } => {
+                    (0..3).all(|d| min[d].is_finite() && max[d].is_finite() && min[d] < max[d])
+                }
+                Region::Cylinder {
+                    centre,
+                    radius,
+                    z_min,
+                    z_max,
+                } => {
+                    centre.iter().all(|c| c.is_finite())
+                        && finite_pos(radius)
+                        && z_min.is_finite()
+                        && z_max.is_finite()
+                        && z_min < z_max
+                }
+            };
+            if !ok || !f.velocity.iter().all(|v| v.is_finite()) || !f.start.is_finite() {
+                return Err(bad(format!(
+                    "factory {k}: region must be non-empty and finite, velocity finite"
+                )));
+            }
+        }
+        let r_min = if r_min.is_finite() { r_min } else { 1.0 };
+        for (k, pp) in scene.particles.iter().enumerate() {
+            if pp.template >= scene.templates.len() {
+                return Err(bad(format!(
+                    "placed particle {k}: no template {}",
+                    pp.template
+                )));
+            }
+            let ok = pp
+                .position
+                .iter()
+                .chain(&pp.velocity)
+                .chain(&pp.angular_velocity)
+                .all(|x| x.is_finite());
+            if !ok {
+                return Err(bad(format!(
+                    "placed particle {k}: position and velocities must be finite"
+                )));
+            }
+        }
+        Ok(Checked {
+            props,
+            tmpl_mat,
+            laws,
+            r_min,
+            r_max,
+            rayleigh,
+            gap,
+            dt,
+        })
     }
 }

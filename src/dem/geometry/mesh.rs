@@ -220,6 +220,33 @@ impl Mesh {
         self.tris.iter().map(|t| (t.v, t.n))
     }
 
+    /// [`Surface::contacts`] without the grid: every triangle is tested, in input order.
+    /// The reference the grid is tested against (`tests/geom_mesh.rs`); O(triangles).
+    pub fn contacts_brute_force(
+        &self,
+        c: &Vec3,
+        radius: f64,
+        reach: f64,
+        out: &mut Vec<WallContact>,
+    ) {
+        let start = out.len();
+        for (t, tri) in self.tris.iter().enumerate() {
+            let p = tri.closest(c);
+            let fallback = if (c - p).dot(&tri.n) >= 0.0 {
+                tri.n
+            } else {
+                -tri.n
+            };
+            push_contact(c, p, fallback, radius, reach, t as u32, out);
+        }
+        resolve(out, start, self.tol, |f, q| {
+            self.tris[f as usize].closest(q)
+        });
+        for w in &mut out[start..] {
+            w.feature = self.tris[w.feature as usize].id;
+        }
+    }
+
     #[inline]
     fn cell_of(&self, x: f64, k: usize) -> usize {
         let f = ((x - self.lo[k]) / self.cell).floor();

@@ -1,0 +1,455 @@
+//! The kernels of a step: pair forces (pass 1) and the body pass (sum, walls, integrate).
+
+use super::*;
+use crate::dem::contact::{evaluate, Kin};
+
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct PairOut {
+    pub f: [f64; 3],
+    pub ti: [f64; 3],
+    pub tj: [f64; 3],
+}
+
+pub(super) struct PairCtx<'a> {
+    pub(super) p: StepParams,
+    pub(super) laws: &'a [PairLaw],
+    pub(super) i: &'a [u32],
+    pub(super) j: &'a [u32],
+    pub(super) pos_r: &'a [[f64; 4]],
+    pub(super) vel: &'a [[f64; 3]],
+    pub(super) omega: &'a [[f64; 3]],
+    /// Per-pair constants: R*, m*.
+    pub(super) consts: &'a [[f64; 2]],
+    /// Whether any two listed pairs share a body pair (else `gcount` is not maintained).
+    pub(super) grouped: bool,
+    pub(super) group: &'a [u32],
+    pub(super) group_count: &'a [u32],
+    pub(super) overlap_limit: f64,
+    pub(super) material: &'a [u16],
+}
+
+#[inline(always)]
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Pair forces for pairs `start..start+out.len()`; returns the largest overlap fraction
+/// and its pair index.
+pub(super) enum PairTask<'a> {
+    Intra {
+        k0: usize,
+        s0: usize,
+        acc: &'a mut [[f64; 6]],
+        h: &'a mut [History],
+        a: &'a mut [u8],
+    },
+    Cross {
+        k0: usize,
+        out: &'a mut [PairOut],
+        h: &'a mut [History],
+        a: &'a mut [u8],
+    },
+}
+
+/// Where a pair's force goes: the per-pair array (parallel path) or straight into the
+/// spheres' sums (one-thread path, in pair order).
+pub(super) trait Sink {
+    fn put(&mut self, k: usize, i: usize, j: usize, o: PairOut);
+}
+
+pub(super) struct Store<'a> {
+    pub(super) out: &'a mut [PairOut],
+}
+
+impl Sink for Store<'_> {
+    #[inline(always)]
+    fn put(&mut self, k: usize, _i: usize, _j: usize, o: PairOut) {
+        self.out[k] = o;
+    }
+}
+
+pub(super) struct Scatter<'a> {
+    pub(super) acc: &'a mut [[f64; 6]],
+    pub(super) s0: usize,
+}
+
+impl Sink for Scatter<'_> {
+    #[inline(always)]
+    fn put(&mut self, _k: usize, i: usize, j: usize, o: PairOut) {
+        let a = &mut self.acc[i - self.s0];
+        for d in 0..3 {
+            a[d] += o.f[d];
+            a[d + 3] += o.ti[d];
+        }
+        let b = &mut self.acc[j - self.s0];
+        for d in 0..3 {
+            b[d] -= o.f[d];
+            b[d + 3] += o.tj[d];
+        }
+    }
+}
+
+pub(super) fn pair_kernel<S: Sink>(
+    ctx: &PairCtx,
+    start: usize,
+    sink: &mut S,
+    hist: &mut [History],
+    act: &mut [u8],
+) -> (f64, usize) {
+    let mut worst = (0.0f64, usize::MAX);
+    let gap = ctx.p.gap;
+    for (k, (h, ac)) in hist.iter_mut().zip(act.iter_mut()).enumerate() {
+        let kk = start + k;
+        let i = ctx.i[kk] as usize;
+        let j = ctx.j[kk] as usize;
+        let a = ctx.pos_r[i];
+        let b = ctx.pos_r[j];
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let rs = a[3] + b[3];
+        if d2 >= (rs + gap) * (rs + gap) || d2 == 0.0 {
+            // Only a pair active last step can hold history (see `rebuild`): one byte read
+            // instead of the whole history for the many listed pairs not in contact.
+            if *ac != 0 {
+                *h = History::default();
+                *ac = 0;
+            }
+            continue;
+        }
+        let dist = d2.sqrt();
+        let inv = 1.0 / dist;
+        let n = [d[0] * inv, d[1] * inv, d[2] * inv];
+        let delta = rs - dist;
+        if delta > ctx.overlap_limit * a[3].min(b[3]) && worst.1 == usize::MAX {
+            worst = (delta / a[3].min(b[3]), kk);
+        }
+        let li = a[3] - 0.5 * delta;
+        let lj = b[3] - 0.5 * delta;
+        let wi = ctx.omega[i];
+        let wj = ctx.omega[j];
+        let wsum = [
+            li * wi[0] + lj * wj[0],
+            li * wi[1] + lj * wj[1],
+            li * wi[2] + lj * wj[2],
+        ];
+        let wxn = cross(&wsum, &n);
+        let vi = ctx.vel[i];
+        let vj = ctx.vel[j];
+        let vrel = [
+            vi[0] - vj[0] + wxn[0],
+            vi[1] - vj[1] + wxn[1],
+            vi[2] - vj[2] + wxn[2],
+        ];
+        let kin = Kin {
+            n,
+            delta,
+            vrel,
+            wrel: [wi[0] - wj[0], wi[1] - wj[1], wi[2] - wj[2]],
+            r_eff: ctx.consts[kk][0],
+            m_eff: if ctx.grouped {
+                ctx.consts[kk][1] / ctx.group_count[ctx.group[kk] as usize].max(1) as f64
+            } else {
+                ctx.consts[kk][1]
+            },
+        };
+        let law = &ctx.laws[ctx.material[i] as usize * ctx.p.nmat + ctx.material[j] as usize];
+        let (f, tr) = evaluate(law, ctx.p.rolling, &kin, h, ctx.p.dt);
+        if !(delta > 0.0 || h.bonded) {
+            *ac = 0;
+            continue;
+        }
+        *ac = 1;
+        let nxf = cross(&n, &f);
+        let o = PairOut {
+            f,
+            ti: [
+                li * nxf[0] + tr[0],
+                li * nxf[1] + tr[1],
+                li * nxf[2] + tr[2],
+            ],
+            tj: [
+                lj * nxf[0] - tr[0],
+                lj * nxf[1] - tr[1],
+                lj * nxf[2] - tr[2],
+            ],
+        };
+        sink.put(k, i, j, o);
+    }
+    worst
+}
+
+pub(super) struct BodyCtx<'a> {
+    pub(super) p: StepParams,
+    pub(super) laws: &'a [PairLaw],
+    pub(super) cross_start: &'a [u32],
+    pub(super) jstart: &'a [u32],
+    pub(super) jlist: &'a [u32],
+    pub(super) out: &'a [PairOut],
+    pub(super) cross0: usize,
+    pub(super) active: &'a [u8],
+    pub(super) material: &'a [u16],
+    pub(super) offset: &'a [[f64; 3]],
+    pub(super) at_build: &'a [[f64; 3]],
+    pub(super) skin: &'a [f64],
+    pub(super) wall_mask: &'a [u64],
+    pub(super) walls: &'a [WallSpec],
+    pub(super) wall_now: &'a [WallNow],
+}
+
+pub(super) struct BodyChunk<'a> {
+    pub(super) bodies: &'a mut [Body],
+    pub(super) pos_r: &'a mut [[f64; 4]],
+    pub(super) vel: &'a mut [[f64; 3]],
+    pub(super) omega: &'a mut [[f64; 3]],
+    /// Intra-block contact sums scattered by the pair pass (read and cleared here).
+    pub(super) acc: &'a mut [[f64; 6]],
+    pub(super) s0: usize,
+    pub(super) b0: usize,
+}
+
+#[derive(Clone, Debug, Default)]
+pub(super) struct BodyReport {
+    /// Largest (displacement since the rebuild / half the sphere's skin)²: > 1 → rebuild.
+    pub(super) moved: f64,
+    /// First (lowest index) body with a non-finite state, and what.
+    pub(super) bad: Option<(usize, String)>,
+    pub(super) speed2: f64,
+    pub(super) fast: usize,
+}
+
+/// Sum of sphere `s`'s contact forces and torques from the per-pair array.
+#[inline(always)]
+fn gather(ctx: &BodyCtx, s: usize, mut fs: [f64; 3], mut ts: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+    for &k in &ctx.jlist[ctx.jstart[s] as usize..ctx.jstart[s + 1] as usize] {
+        if ctx.active[k as usize] == 0 {
+            continue;
+        }
+        let o = &ctx.out[k as usize - ctx.cross0];
+        for d in 0..3 {
+            fs[d] -= o.f[d];
+            ts[d] += o.tj[d];
+        }
+    }
+    for k in ctx.cross_start[s] as usize..ctx.cross_start[s + 1] as usize {
+        if ctx.active[k] == 0 {
+            continue;
+        }
+        let o = &ctx.out[k - ctx.cross0];
+        for d in 0..3 {
+            fs[d] += o.f[d];
+            ts[d] += o.ti[d];
+        }
+    }
+    (fs, ts)
+}
+
+pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
+    let mut rep = BodyReport::default();
+    let dt = ctx.p.dt;
+    let mut wc: Vec<WallContact> = Vec::new();
+    let first_body_sphere = c.s0;
+    for (kb, body) in c.bodies.iter_mut().enumerate() {
+        let bidx = c.b0 + kb;
+        let mut f = ctx.p.gravity * body.mass;
+        let mut t = Vec3::zeros();
+        // The body's wall contacts act in parallel on its mass (a clump lying on a floor,
+        // or on a container cap that coincides with a table plane): each is damped with
+        // m/N, N the wall contacts held from the last step (see `pair_pass`).
+        let wall_m_eff = body.mass / body.walls.len().max(1) as f64;
+        for s in body.first as usize..(body.first + body.count) as usize {
+            let ls = s - first_body_sphere;
+            // Intra-block pairs were summed in pair order by the pair pass; add the
+            // cross-block pairs in pair order (those where s is j have i < s, so they come
+            // first). The order depends on the blocks only, never on the threads.
+            let a = std::mem::take(&mut c.acc[ls]);
+            let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
+            let mask = ctx.wall_mask[s];
+            if mask != 0 && !ctx.walls.is_empty() {
+                wall_forces(
+                    ctx,
+                    body,
+                    s,
+                    (c.pos_r[ls], c.vel[ls], c.omega[ls]),
+                    mask,
+                    wall_m_eff,
+                    &mut wc,
+                    &mut fs,
+                    &mut ts,
+                );
+            }
+            let fsv = Vec3::from(fs);
+            f += fsv;
+            t += Vec3::from(ts);
+            if !body.point {
+                let p = c.pos_r[ls];
+                let r = Vec3::new(p[0], p[1], p[2]) - body.x;
+                t += r.cross(&fsv);
+            }
+        }
+        // Integrate (leapfrog).
+        body.v += f * (dt / body.mass);
+        body.x += body.v * dt;
+        body.l += t * dt;
+        if body.point || body.iso {
+            body.w = body.l * body.inv_inertia.x;
+            if !body.point {
+                body.q = UnitQuaternion::from_scaled_axis(body.w * dt) * body.q;
+                body.q.renormalize_fast();
+            }
+        } else {
+            // Implicit midpoint for the orientation with L fixed over the step.
+            let omega_at = |q: &UnitQuaternion<f64>| -> Vec3 {
+                let lb = q.inverse() * body.l;
+                q * lb.component_mul(&body.inv_inertia)
+            };
+            let w0 = omega_at(&body.q);
+            let mut q_new = UnitQuaternion::from_scaled_axis(w0 * dt) * body.q;
+            for _ in 0..3 {
+                let q_mid = body.q.nlerp(&q_new, 0.5);
+                let wm = omega_at(&q_mid);
+                q_new = UnitQuaternion::from_scaled_axis(wm * dt) * body.q;
+            }
+            body.q = q_new;
+            body.q.renormalize_fast();
+            body.w = omega_at(&body.q);
+        }
+        let sp2 = body.v.norm_squared();
+        // NaN and ±∞ propagate through the sum: one test instead of nine.
+        let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
+        // Spheres follow. The contact law sees velocities extrapolated to the next force
+        // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
+        // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
+        let vp = body.v + f * (0.5 * dt / body.mass);
+        let wp = if body.point || body.iso {
+            (body.l + t * (0.5 * dt)) * body.inv_inertia.x
+        } else {
+            let half = body.q.inverse() * (t * (0.5 * dt));
+            body.w + body.q * half.component_mul(&body.inv_inertia)
+        };
+        for s in body.first as usize..(body.first + body.count) as usize {
+            let ls = s - first_body_sphere;
+            let (x, v) = if body.point {
+                (body.x, vp)
+            } else {
+                let r = body.q * Vec3::from(ctx.offset[s]);
+                (body.x + r, vp + wp.cross(&r))
+            };
+            let radius = c.pos_r[ls][3];
+            c.pos_r[ls] = [x.x, x.y, x.z, radius];
+            c.vel[ls] = v.into();
+            c.omega[ls] = wp.into();
+            let xb = ctx.at_build[s];
+            let d2 = (x.x - xb[0]).powi(2) + (x.y - xb[1]).powi(2) + (x.z - xb[2]).powi(2);
+            let half = 0.5 * ctx.skin[s];
+            rep.moved = rep.moved.max(d2 / (half * half));
+        }
+        if !ok && rep.bad.is_none() {
+            rep.bad = Some((
+                bidx,
+                "non-finite position, velocity or angular momentum".to_string(),
+            ));
+        }
+        if sp2 > rep.speed2 {
+            rep.speed2 = sp2;
+            rep.fast = bidx;
+        }
+    }
+    rep
+}
+
+#[allow(clippy::too_many_arguments)]
+fn wall_forces(
+    ctx: &BodyCtx,
+    body: &mut Body,
+    s: usize,
+    (p, v, w): ([f64; 4], [f64; 3], [f64; 3]),
+    mask: u64,
+    m_eff: f64,
+    wc: &mut Vec<WallContact>,
+    fs: &mut [f64; 3],
+    ts: &mut [f64; 3],
+) {
+    let c = Vec3::new(p[0], p[1], p[2]);
+    let r = p[3];
+    let local_s = (s - body.first as usize) as u32;
+    let had = !body.walls.is_empty();
+    for h in body.walls.iter_mut().filter(|h| h.sphere == local_s) {
+        h.touched = false;
+    }
+    for (k, (wall, now)) in ctx.walls.iter().zip(ctx.wall_now).enumerate() {
+        if mask & (1 << k) == 0 {
+            continue;
+        }
+        wc.clear();
+        let local = if now.identity {
+            c
+        } else {
+            now.m.tr_mul(&(c - now.trans))
+        };
+        wall.surface.contacts(&local, r, ctx.p.gap, wc);
+        for contact in wc.iter() {
+            // Wall → sphere.
+            let nw = if now.identity {
+                contact.normal
+            } else {
+                now.m * contact.normal
+            };
+            let n = -nw;
+            let delta = contact.overlap;
+            let lever = r - 0.5 * delta;
+            let arm = n * lever;
+            let wv = Vec3::from(w);
+            let vc = Vec3::from(v) + wv.cross(&arm);
+            let pw = c + arm;
+            let vwall = if now.moving {
+                now.vel + now.omega.cross(&(pw - now.pivot))
+            } else {
+                Vec3::zeros()
+            };
+            let law = &ctx.laws[ctx.material[s] as usize * ctx.p.nmat + now.material as usize];
+            let key = (local_s, k as u32, contact.feature);
+            let pos = body
+                .walls
+                .iter()
+                .position(|h| (h.sphere, h.wall, h.feature) == key);
+            let mut hist = pos.map(|i| body.walls[i].h).unwrap_or_default();
+            let kin = Kin {
+                n: n.into(),
+                delta,
+                vrel: (vc - vwall).into(),
+                wrel: (wv - now.omega).into(),
+                r_eff: r,
+                m_eff,
+            };
+            let (f, tr) = evaluate(law, ctx.p.rolling, &kin, &mut hist, ctx.p.dt);
+            let fv = Vec3::from(f);
+            let tq = arm.cross(&fv) + Vec3::from(tr);
+            for d in 0..3 {
+                fs[d] += f[d];
+                ts[d] += tq[d];
+            }
+            let active = hist != History::default() || delta > 0.0;
+            match pos {
+                Some(i) => {
+                    body.walls[i].h = hist;
+                    body.walls[i].touched = active;
+                }
+                None if active => body.walls.push(WallHist {
+                    sphere: key.0,
+                    wall: key.1,
+                    feature: key.2,
+                    touched: true,
+                    h: hist,
+                }),
+                None => {}
+            }
+        }
+    }
+    if had {
+        body.walls.retain(|h| h.sphere != local_s || h.touched);
+    }
+}

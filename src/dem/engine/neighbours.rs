@@ -1,0 +1,399 @@
+//! Neighbour lists: the cell grid, the Verlet pair list in neighbour blocks, the carry-over
+//! of contact history, body-pair groups, wall candidates and the periodic spatial sort.
+
+use super::*;
+
+impl Simulation {
+    // ----------------------------------------------------------------- neighbours
+
+    pub(super) fn rebuild(&mut self) {
+        self.rebuilds += 1;
+        self.need_rebuild = false;
+        let ns = self.sph.pos_r.len();
+        // Grid over the spheres' bounding box.
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in &self.sph.pos_r {
+            for d in 0..3 {
+                lo[d] = lo[d].min(p[d]);
+                hi[d] = hi[d].max(p[d]);
+            }
+        }
+        let mut h = self.cell;
+        let cap = (8 * ns + 4096) as f64;
+        let dims_for = |h: f64| -> [usize; 3] {
+            [0, 1, 2].map(|d| {
+                if ns == 0 {
+                    1
+                } else {
+                    ((hi[d] - lo[d]) / h).floor() as usize + 1
+                }
+            })
+        };
+        let mut dims = dims_for(h);
+        while (dims[0] as f64) * (dims[1] as f64) * (dims[2] as f64) > cap {
+            h *= 1.5;
+            dims = dims_for(h);
+        }
+        let cell_of = |p: &[f64; 4]| -> usize {
+            let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1));
+            (c[2] * dims[1] + c[1]) * dims[0] + c[0]
+        };
+        // Periodic spatial sort of bodies along a Morton (Z-order) curve of the cells:
+        // cache-friendly, and contiguous index ranges (the neighbour blocks) are compact
+        // regions, so few pairs cross blocks.
+        let morton_of = |p: &[f64; 4]| -> usize {
+            let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1));
+            morton3(c[0] as u64, c[1] as u64, c[2] as u64) as usize
+        };
+        let mut old_of_new: Option<Vec<u32>> = None;
+        if ns > 0 && (self.rebuilds % SORT_EVERY == 1) {
+            old_of_new = Some(self.spatial_sort(&morton_of));
+        }
+        let ncell = dims[0] * dims[1] * dims[2];
+        let mut cstart = vec![0u32; ncell + 1];
+        let cells: Vec<usize> = self.sph.pos_r.iter().map(cell_of).collect();
+        for &c in &cells {
+            cstart[c + 1] += 1;
+        }
+        for k in 0..ncell {
+            cstart[k + 1] += cstart[k];
+        }
+        let mut fill = cstart.clone();
+        let mut citems = vec![0u32; ns];
+        for (s, &c) in cells.iter().enumerate() {
+            citems[fill[c] as usize] = s as u32;
+            fill[c] += 1;
+        }
+        // Each sphere's skin covers what it travels in about SKIN_STEPS steps at its
+        // present speed, within [the scene's skin, SKIN_CAP_RADII · r_max]: a pair is a
+        // candidate within r_i + r_j + (s_i + s_j)/2, and the lists are rebuilt when any
+        // sphere has moved half its own skin, so no contact is missed whatever the skins.
+        // Fast spheres (a falling stream) get wide skins and the packed bed narrow ones:
+        // one skin for all rebuilt every few steps while anything fell fast.
+        let (dt, s_lo) = (self.p.dt, self.skin);
+        let s_hi = (SKIN_CAP_RADII * self.r_max).max(s_lo);
+        self.sph.skin = self
+            .sph
+            .vel
+            .iter()
+            .map(|v| {
+                let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                (2.0 * SKIN_STEPS * speed * dt).clamp(s_lo, s_hi)
+            })
+            .collect();
+        let s_max = self.sph.skin.iter().copied().fold(s_lo, f64::max);
+        let sskin = &self.sph.skin;
+        let gap = self.p.gap;
+        let reach_extra = self.r_max + 0.5 * s_max + gap;
+        let pr = &self.sph.pos_r;
+        let sbody = &self.sph.body;
+        let find = |i: usize| -> Vec<u32> {
+            let a = pr[i];
+            let reach = a[3] + 0.5 * sskin[i] + reach_extra;
+            let mut out = Vec::new();
+            let c0 = [0, 1, 2]
+                .map(|d| (((a[d] - reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
+            let c1 = [0, 1, 2]
+                .map(|d| (((a[d] + reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
+            for cz in c0[2]..=c1[2] {
+                for cy in c0[1]..=c1[1] {
+                    let row = (cz * dims[1] + cy) * dims[0];
+                    let (s0, s1) = (
+                        cstart[row + c0[0]] as usize,
+                        cstart[row + c1[0] + 1] as usize,
+                    );
+                    for &j in &citems[s0..s1] {
+                        let j = j as usize;
+                        if j <= i || sbody[j] == sbody[i] {
+                            continue;
+                        }
+                        let b = pr[j];
+                        let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+                        let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
+                        if dx * dx + dy * dy + dz * dz < cut * cut {
+                            out.push(j as u32);
+                        }
+                    }
+                }
+            }
+            out.sort_unstable();
+            out
+        };
+        let lists: Vec<Vec<u32>> = if self.threads == 1 {
+            (0..ns).map(find).collect()
+        } else {
+            (0..ns)
+                .into_par_iter()
+                .with_min_len(256)
+                .map(find)
+                .collect()
+        };
+        // Blocks: contiguous runs of bodies (and their spheres) whose count depends only
+        // on the scene size, never on the thread count. Pairs inside a block are summed by
+        // scatter in the pair pass; pairs across blocks are stored and gathered.
+        let nb = self.bodies.len();
+        let nblocks = {
+            let want = (ns / self.block_spheres).clamp(1, 16);
+            1usize << (usize::BITS - 1 - want.leading_zeros())
+        };
+        let mut blocks: Vec<Block> = Vec::with_capacity(nblocks);
+        {
+            let mut b0 = 0;
+            for kb in 0..nblocks {
+                let target = ns * (kb + 1) / nblocks;
+                let mut b1 = b0;
+                while b1 < nb && (kb + 1 == nblocks || (self.bodies[b1].first as usize) < target) {
+                    b1 += 1;
+                }
+                if b1 > b0 {
+                    let s0 = self.bodies[b0].first as usize;
+                    let s1 = if b1 < nb {
+                        self.bodies[b1].first as usize
+                    } else {
+                        ns
+                    };
+                    blocks.push(Block {
+                        b0,
+                        b1,
+                        s0,
+                        s1,
+                        k0: 0,
+                        k1: 0,
+                    });
+                }
+                b0 = b1;
+            }
+        }
+        // Intra-block pairs block by block (ascending i, j), then cross pairs (ascending i, j).
+        let total: usize = lists.iter().map(|l| l.len()).sum();
+        let mut pi = Vec::with_capacity(total);
+        let mut pj = Vec::with_capacity(total);
+        let mut seg = vec![[0u32; 2]; ns];
+        for blk in blocks.iter_mut() {
+            blk.k0 = pi.len();
+            for i in blk.s0..blk.s1 {
+                seg[i][0] = pi.len() as u32;
+                for &j in lists[i].iter().take_while(|&&j| (j as usize) < blk.s1) {
+                    pi.push(i as u32);
+                    pj.push(j);
+                }
+                seg[i][1] = pi.len() as u32;
+            }
+            blk.k1 = pi.len();
+        }
+        let kc0 = pi.len();
+        let mut pstart = Vec::with_capacity(ns + 1);
+        for blk in &blocks {
+            for (i, list) in lists.iter().enumerate().take(blk.s1).skip(blk.s0) {
+                pstart.push(pi.len() as u32);
+                for &j in list.iter().skip_while(|&&j| (j as usize) < blk.s1) {
+                    pi.push(i as u32);
+                    pj.push(j);
+                }
+            }
+        }
+        pstart.push(pi.len() as u32);
+        // Carry the contact history over (old pairs of sphere a: its intra segment, then
+        // its cross range; both sorted by j).
+        let old_start = std::mem::take(&mut self.pairs.cross_start);
+        let old_seg = std::mem::take(&mut self.pairs.intra);
+        let old_j = std::mem::take(&mut self.pairs.j);
+        let old_hist = std::mem::take(&mut self.pairs.hist);
+        let lookup = |oi: u32, oj: u32| -> History {
+            let (a, b) = if oi < oj { (oi, oj) } else { (oj, oi) };
+            let a = a as usize;
+            if a + 1 >= old_start.len() || a >= old_seg.len() {
+                return History::default();
+            }
+            for (s0, s1) in [
+                (old_seg[a][0] as usize, old_seg[a][1] as usize),
+                (old_start[a] as usize, old_start[a + 1] as usize),
+            ] {
+                if let Ok(k) = old_j[s0..s1].binary_search(&b) {
+                    return old_hist[s0 + k];
+                }
+            }
+            History::default()
+        };
+        let phist: Vec<History> = pi
+            .iter()
+            .zip(&pj)
+            .map(|(&i, &j)| match &old_of_new {
+                Some(m) => lookup(m[i as usize], m[j as usize]),
+                None => lookup(i, j),
+            })
+            .collect();
+        // Transposed index of the cross pairs: by j, in pair order.
+        let mut jstart = vec![0u32; ns + 1];
+        for &j in &pj[kc0..] {
+            jstart[j as usize + 1] += 1;
+        }
+        for k in 0..ns {
+            jstart[k + 1] += jstart[k];
+        }
+        let mut fill = jstart.clone();
+        let mut jlist = vec![0u32; pj.len() - kc0];
+        for (k, &j) in pj.iter().enumerate().skip(kc0) {
+            jlist[fill[j as usize] as usize] = k as u32;
+            fill[j as usize] += 1;
+        }
+        self.pairs.out = vec![PairOut::default(); pi.len() - kc0];
+        // Flag carried-over histories as active so the pair pass clears them if the pair
+        // has separated (their `pout` entries are zero until then).
+        self.pairs.active = phist
+            .iter()
+            .map(|h| u8::from(*h != History::default()))
+            .collect();
+        self.acc = vec![[0.0; 6]; ns];
+        self.pairs.consts = pi
+            .iter()
+            .zip(&pj)
+            .map(|(&i, &j)| {
+                let (ri, rj) = (self.sph.pos_r[i as usize][3], self.sph.pos_r[j as usize][3]);
+                let (mi, mj) = (
+                    self.sph.body_mass[i as usize],
+                    self.sph.body_mass[j as usize],
+                );
+                [ri * rj / (ri + rj), mi * mj / (mi + mj)]
+            })
+            .collect();
+        // Body-pair groups: the sphere pairs of two clumps act in parallel on the same
+        // two masses (see `pair_pass`).
+        {
+            let mut map: std::collections::HashMap<(u32, u32), u32> =
+                std::collections::HashMap::new();
+            let mut next = 0u32;
+            self.pairs.group = pi
+                .iter()
+                .zip(&pj)
+                .map(|(&i, &j)| {
+                    let (bi, bj) = (self.sph.body[i as usize], self.sph.body[j as usize]);
+                    let single =
+                        self.bodies[bi as usize].count == 1 && self.bodies[bj as usize].count == 1;
+                    let g = if single {
+                        next
+                    } else {
+                        *map.entry((bi.min(bj), bi.max(bj))).or_insert(next)
+                    };
+                    if g == next {
+                        next += 1;
+                    }
+                    g
+                })
+                .collect();
+            self.pairs.group_count = vec![0; next as usize];
+        }
+        self.pairs.i = pi;
+        self.pairs.j = pj;
+        self.pairs.cross_start = pstart;
+        self.pairs.intra = seg;
+        self.pairs.cross0 = kc0;
+        self.pairs.blocks = blocks;
+        self.pairs.hist = phist;
+        self.pairs.jstart = jstart;
+        self.pairs.jlist = jlist;
+        // Wall candidates and build positions.
+        let sskin = &self.sph.skin;
+        let walls = &self.walls;
+        let now = &self.wall_now;
+        let mask = |s: usize| -> u64 {
+            let p = pr[s];
+            let c = Vec3::new(p[0], p[1], p[2]);
+            let mut m = 0u64;
+            let mut tmp = Vec::new();
+            for (k, w) in walls.iter().enumerate() {
+                let Some(wn) = now.get(k) else {
+                    return u64::MAX;
+                };
+                if wn.moving {
+                    m |= 1 << k;
+                    continue;
+                }
+                tmp.clear();
+                let local = wn.rot.inverse() * (c - wn.trans);
+                w.surface.contacts(&local, p[3], sskin[s] + gap, &mut tmp);
+                if !tmp.is_empty() {
+                    m |= 1 << k;
+                }
+            }
+            m
+        };
+        self.sph.wall_mask = if self.threads == 1 {
+            (0..ns).map(mask).collect()
+        } else {
+            (0..ns)
+                .into_par_iter()
+                .with_min_len(256)
+                .map(mask)
+                .collect()
+        };
+        self.sph.at_build = self.sph.pos_r.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    }
+
+    /// Reorders bodies (and their sphere blocks) by the grid cell of their first sphere.
+    /// Returns, for each new sphere index, its old index.
+    fn spatial_sort(&mut self, cell_of: &dyn Fn(&[f64; 4]) -> usize) -> Vec<u32> {
+        let mut order: Vec<(usize, u64, usize)> = self
+            .bodies
+            .iter()
+            .enumerate()
+            .map(|(k, b)| (cell_of(&self.sph.pos_r[b.first as usize]), b.id, k))
+            .collect();
+        order.sort_unstable();
+        let mut bodies = Vec::with_capacity(self.bodies.len());
+        let mut old_of_new = Vec::with_capacity(self.sph.pos_r.len());
+        for &(_, _, k) in &order {
+            let mut b = self.bodies[k].clone();
+            let first = old_of_new.len() as u32;
+            for s in b.first..b.first + b.count {
+                old_of_new.push(s);
+            }
+            b.first = first;
+            bodies.push(b);
+        }
+        fn perm<T: Copy>(v: &[T], m: &[u32]) -> Vec<T> {
+            m.iter().map(|&o| v[o as usize]).collect()
+        }
+        self.sph.pos_r = perm(&self.sph.pos_r, &old_of_new);
+        self.sph.vel = perm(&self.sph.vel, &old_of_new);
+        self.sph.omega = perm(&self.sph.omega, &old_of_new);
+        self.sph.body_mass = perm(&self.sph.body_mass, &old_of_new);
+        self.sph.material = perm(&self.sph.material, &old_of_new);
+        self.sph.offset = perm(&self.sph.offset, &old_of_new);
+        self.sph.body = bodies
+            .iter()
+            .enumerate()
+            .flat_map(|(k, b)| std::iter::repeat_n(k as u32, b.count as usize))
+            .collect();
+        self.bodies = bodies;
+        old_of_new
+    }
+}
+
+/// Interleaves the low 21 bits of three cell coordinates (Morton / Z-order key).
+fn morton3(x: u64, y: u64, z: u64) -> u64 {
+    fn spread(mut v: u64) -> u64 {
+        v &= 0x1f_ffff;
+        v = (v | (v << 32)) & 0x1f_0000_0000_ffff;
+        v = (v | (v << 16)) & 0x1f_0000_ff00_00ff;
+        v = (v | (v << 8)) & 0x100f_00f0_0f00_f00f;
+        v = (v | (v << 4)) & 0x10c3_0c30_c30c_30c3;
+        v = (v | (v << 2)) & 0x1249_2492_4924_9249;
+        v
+    }
+    spread(x) | (spread(y) << 1) | (spread(z) << 2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::morton3;
+    #[test]
+    fn morton_interleaves_bits() {
+        assert_eq!(morton3(1, 0, 0), 1);
+        assert_eq!(morton3(0, 1, 0), 2);
+        assert_eq!(morton3(0, 0, 1), 4);
+        assert_eq!(morton3(3, 0, 0), 9);
+        assert_eq!(morton3(0x1f_ffff, 0x1f_ffff, 0x1f_ffff), (1u64 << 63) - 1);
+    }
+}

@@ -1,0 +1,107 @@
+//! Same scene and seed → the same bits on 1 and 2 threads, for the engine's scene kinds:
+//! the sphere pour of `calib bench`, the rod pour (five-sphere clumps) on a 7 200-triangle
+//! bumpy mesh floor with JKR cohesion and EPSD rolling, and rods mixed with spheres fed at
+//! a rate into a rising, spinning tube — several neighbour blocks each (cross-block pairs
+//! and the gather exercised). Exact equality: there is no tolerance.
+use calib::cli::bench::{pour_scene, rods_scene};
+use calib::dem::geometry::{Mesh, Motion, Vec3};
+use calib::dem::{FactoryItem, Rolling, RunOptions, Scene, Shape, Simulation, Template, WallSpec};
+use std::sync::Arc;
+
+/// Bits of every sphere centre, body velocity and spin, and the kinetic energy, after
+/// `steps`; and the pair counts.
+fn state(scene: &Scene, steps: u64, threads: usize) -> (Vec<u64>, (usize, usize, usize)) {
+    let opts = RunOptions {
+        threads,
+        seed: 3,
+        snapshot_every: None,
+    };
+    let mut sim = Simulation::new(scene, &opts).unwrap();
+    sim.run_steps(steps).unwrap();
+    let snap = sim.snapshot();
+    let mut bits: Vec<u64> = Vec::new();
+    for s in &snap.spheres {
+        bits.extend(s.centre.map(f64::to_bits));
+    }
+    for b in &snap.bodies {
+        bits.extend(b.velocity.map(f64::to_bits));
+        bits.extend(b.angular_velocity.map(f64::to_bits));
+    }
+    bits.push(sim.kinetic_energy().to_bits());
+    (bits, sim.pair_counts())
+}
+
+/// A 60 × 60 grid of triangle pairs over ±30 mm, heights −0.4 … 0.4 mm.
+pub fn bumpy_floor() -> Mesh {
+    let n = 60;
+    let (lo, hi) = (-0.03, 0.03);
+    let z = |i: usize, j: usize| 2e-4 * (((i * 7 + j * 13) % 5) as f64 - 2.0);
+    let p = |i: usize, j: usize| {
+        let x = lo + (hi - lo) * i as f64 / n as f64;
+        let y = lo + (hi - lo) * j as f64 / n as f64;
+        Vec3::new(x, y, z(i, j))
+    };
+    let mut t = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            t.push([p(i, j), p(i + 1, j), p(i + 1, j + 1)]);
+            t.push([p(i, j), p(i + 1, j + 1), p(i, j + 1)]);
+        }
+    }
+    Mesh::from_triangles(t).unwrap()
+}
+
+fn same_on_1_and_2_threads(name: &str, scene: &Scene, steps: u64) {
+    let (a, pa) = state(scene, steps, 1);
+    let (b, pb) = state(scene, steps, 2);
+    eprintln!("{name}: pairs (listed, contacts, cross-block) {pa:?}");
+    assert!(
+        pa.1 > 0 && pa.2 > 0,
+        "{name}: contacts and cross-block pairs wanted: {pa:?}"
+    );
+    assert_eq!(pa, pb, "{name}: pair counts differ");
+    assert!(a == b, "{name}: states differ between 1 and 2 threads");
+}
+
+#[test]
+fn sphere_pour_is_thread_independent() {
+    let mut s = pour_scene(2000, 3.0, 1.0);
+    s.run.block_spheres = 500;
+    same_on_1_and_2_threads("pour", &s, 3000);
+}
+
+#[test]
+fn rods_on_mesh_with_jkr_are_thread_independent() {
+    let mut s = rods_scene(1500, 3.0, 1.0);
+    s.contact.jkr = true;
+    s.contact.rolling = Rolling::Epsd;
+    s.interactions[0].surface_energy = 0.05;
+    s.walls[0] = WallSpec::fixed("floor", Arc::new(bumpy_floor()), 0);
+    s.run.block_spheres = 300;
+    same_on_1_and_2_threads("rods, mesh, JKR, EPSD", &s, 4000);
+}
+
+#[test]
+fn mixed_feed_in_moving_tube_is_thread_independent() {
+    let mut s = rods_scene(1000, 3.0, 1.0);
+    s.templates.push(Template {
+        name: "s".into(),
+        material: 0,
+        shape: Shape::Sphere { radius: 6e-4 },
+    });
+    s.factories[0].items.push(FactoryItem {
+        template: 1,
+        mass: 1e-4,
+        rate: Some(0.01),
+    });
+    s.factories[0].items[0].rate = Some(0.05);
+    s.walls[1].motion = Some(Motion {
+        velocity: Vec3::new(0.0, 0.0, 0.01),
+        angular_velocity: Vec3::new(0.0, 0.0, 3.0),
+        pivot: Vec3::zeros(),
+        start: 0.01,
+        end: 1.0,
+    });
+    s.run.block_spheres = 200;
+    same_on_1_and_2_threads("mixed feed, moving tube", &s, 6000);
+}
