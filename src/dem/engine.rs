@@ -23,11 +23,12 @@ use super::scene::{Checked, Region, Rolling, RunOptions, Scene, WallSpec};
 use super::shape::MassProps;
 use super::snapshot::{BodySnap, Snapshot, SphereSnap};
 use kernels::{
-    body_kernel, pair_kernel, BodyChunk, BodyCtx, BodyReport, PairCtx, PairOut, PairTask, Scatter,
-    Store,
+    body_kernel, pair_kernel, BodyChunk, BodyCtx, BodyReport, PairCtx, PairOut, PairTask, Rot,
+    Scatter, Store,
 };
 use nalgebra::UnitQuaternion;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
 /// Why a run could not start or had to stop.
@@ -149,7 +150,7 @@ struct Spheres {
 
 /// The Verlet pair list (i < j, different bodies): intra-block pairs block by block, then
 /// the cross-block pairs from `cross0` on (CSR by i), with their per-pair state.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 struct Pairs {
     i: Vec<u32>,
     j: Vec<u32>,
@@ -164,6 +165,9 @@ struct Pairs {
     group: Vec<u32>,
     /// Per body pair: sphere pairs in contact at the previous step (≥ 1 used).
     group_count: Vec<u32>,
+    /// Per body pair: sphere pairs in contact this step, counted by the pair kernel (an
+    /// integer sum: the same whatever the order of the tasks).
+    group_next: Vec<AtomicU32>,
     /// 1 where the pair is in contact this step (its `out` entry is valid).
     active: Vec<u8>,
     /// Transposed index of the cross-block pairs: those of sphere j are
@@ -188,6 +192,7 @@ impl Default for Pairs {
             consts: Vec::new(),
             group: Vec::new(),
             group_count: Vec::new(),
+            group_next: Vec::new(),
             active: Vec::new(),
             jstart: vec![0],
             jlist: Vec::new(),
@@ -219,9 +224,7 @@ struct Body {
     mass: f64,
     inertia: Vec3,
     inv_inertia: Vec3,
-    /// Single sphere at the centre of mass: no orientation to track.
-    point: bool,
-    iso: bool,
+    rot: Rot,
     first: u32,
     count: u32,
     walls: Vec<WallHist>,
@@ -398,7 +401,6 @@ impl Simulation {
         let ib = nalgebra::Matrix3::from_diagonal(&mp.inertia);
         let l = rot * ib * rot.transpose() * w;
         let point = mp.spheres.len() == 1 && mp.spheres[0].0 == Vec3::zeros();
-        let iso = (mp.inertia.max() - mp.inertia.min()) <= 1e-12 * mp.inertia.max();
         let first = self.sph.pos_r.len() as u32;
         for (o, r) in &mp.spheres {
             let c = x + q * o;
@@ -425,8 +427,7 @@ impl Simulation {
             mass: mp.mass,
             inertia: mp.inertia,
             inv_inertia: mp.inertia.map(|i| 1.0 / i),
-            point,
-            iso,
+            rot: Rot::of(&mp.inertia, point),
             first,
             count: mp.spheres.len() as u32,
             walls: Vec::new(),
@@ -741,18 +742,11 @@ impl Simulation {
         // (two parallel 5-sphere stems at 20 % of Rayleigh, e = 0.3: energy × 14).
         // (Scenes of single spheres have no such groups: nothing to count.)
         let grouped = self.pairs.group_count.len() < self.pairs.group.len();
-        if grouped {
-            self.pairs.group_count.iter_mut().for_each(|c| *c = 0);
-            for (g, &a) in self.pairs.group.iter().zip(&self.pairs.active) {
-                if a != 0 {
-                    self.pairs.group_count[*g as usize] += 1;
-                }
-            }
-        }
         let ctx = PairCtx {
             grouped,
             group: &self.pairs.group,
             group_count: &self.pairs.group_count,
+            group_next: &self.pairs.group_next,
             p: self.p,
             laws: &self.laws,
             i: &self.pairs.i,
@@ -824,6 +818,16 @@ impl Simulation {
                 .map(run)
                 .reduce(|| (0.0, usize::MAX), best)
         };
+        if grouped {
+            for (c, n) in self
+                .pairs
+                .group_count
+                .iter_mut()
+                .zip(&self.pairs.group_next)
+            {
+                *c = n.swap(0, Ordering::Relaxed);
+            }
+        }
         if worst.1 != usize::MAX {
             let (i, j) = (
                 self.pairs.i[worst.1] as usize,

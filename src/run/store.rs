@@ -11,8 +11,9 @@ use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
 /// Bumped whenever the engine's results change for the same inputs (r2: per-sphere Verlet
-/// skins change the summation order).
-pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r2");
+/// skins change the summation order; r3: clumps turn by the closed-form symmetric top or a
+/// one-corrector midpoint rule, without libm sin/cos).
+pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r3");
 
 /// What a finished run left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::dem::contact::{evaluate, Kin};
+use nalgebra::{Matrix3, Quaternion};
 
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct PairOut {
@@ -24,6 +25,7 @@ pub(super) struct PairCtx<'a> {
     pub(super) grouped: bool,
     pub(super) group: &'a [u32],
     pub(super) group_count: &'a [u32],
+    pub(super) group_next: &'a [AtomicU32],
     pub(super) overlap_limit: f64,
     pub(super) material: &'a [u16],
 }
@@ -163,6 +165,9 @@ pub(super) fn pair_kernel<S: Sink>(
             continue;
         }
         *ac = 1;
+        if ctx.grouped {
+            ctx.group_next[ctx.group[kk] as usize].fetch_add(1, Ordering::Relaxed);
+        }
         let nxf = cross(&n, &f);
         let o = PairOut {
             f,
@@ -284,7 +289,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
             let fsv = Vec3::from(fs);
             f += fsv;
             t += Vec3::from(ts);
-            if !body.point {
+            if body.rot != Rot::Point {
                 let p = c.pos_r[ls];
                 let r = Vec3::new(p[0], p[1], p[2]) - body.x;
                 t += r.cross(&fsv);
@@ -294,29 +299,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         body.v += f * (dt / body.mass);
         body.x += body.v * dt;
         body.l += t * dt;
-        if body.point || body.iso {
-            body.w = body.l * body.inv_inertia.x;
-            if !body.point {
-                body.q = UnitQuaternion::from_scaled_axis(body.w * dt) * body.q;
-                body.q.renormalize_fast();
-            }
-        } else {
-            // Implicit midpoint for the orientation with L fixed over the step.
-            let omega_at = |q: &UnitQuaternion<f64>| -> Vec3 {
-                let lb = q.inverse() * body.l;
-                q * lb.component_mul(&body.inv_inertia)
-            };
-            let w0 = omega_at(&body.q);
-            let mut q_new = UnitQuaternion::from_scaled_axis(w0 * dt) * body.q;
-            for _ in 0..3 {
-                let q_mid = body.q.nlerp(&q_new, 0.5);
-                let wm = omega_at(&q_mid);
-                q_new = UnitQuaternion::from_scaled_axis(wm * dt) * body.q;
-            }
-            body.q = q_new;
-            body.q.renormalize_fast();
-            body.w = omega_at(&body.q);
-        }
+        let m = turn(body, dt);
         let sp2 = body.v.norm_squared();
         // NaN and ±∞ propagate through the sum: one test instead of nine.
         let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
@@ -324,18 +307,16 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
         // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
         let vp = body.v + f * (0.5 * dt / body.mass);
-        let wp = if body.point || body.iso {
-            (body.l + t * (0.5 * dt)) * body.inv_inertia.x
-        } else {
-            let half = body.q.inverse() * (t * (0.5 * dt));
-            body.w + body.q * half.component_mul(&body.inv_inertia)
+        let wp = match body.rot {
+            Rot::Point | Rot::Iso => (body.l + t * (0.5 * dt)) * body.inv_inertia.x,
+            _ => body.w + inv_inertia_world(body, &m, &(t * (0.5 * dt))),
         };
         for s in body.first as usize..(body.first + body.count) as usize {
             let ls = s - first_body_sphere;
-            let (x, v) = if body.point {
+            let (x, v) = if body.rot == Rot::Point {
                 (body.x, vp)
             } else {
-                let r = body.q * Vec3::from(ctx.offset[s]);
+                let r = m * Vec3::from(ctx.offset[s]);
                 (body.x + r, vp + wp.cross(&r))
             };
             let radius = c.pos_r[ls][3];
@@ -451,5 +432,141 @@ fn wall_forces(
     }
     if had {
         body.walls.retain(|h| h.sphere != local_s || h.touched);
+    }
+}
+/// How a body turns (from its principal moments, fixed at creation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum Rot {
+    /// A single sphere at the centre of mass: no orientation to track.
+    Point,
+    /// Three equal moments: ω = L / I.
+    Iso,
+    /// Two equal moments I_t about the axes other than `axis` (a rod, a symmetric clump):
+    /// ω = L / I_t + d (L·a) a, a the symmetry axis in the world, d = 1/I_a − 1/I_t. With L
+    /// held over a step the motion is exact: a spin d (L·a) about a, then a rotation
+    /// L / I_t about L.
+    Axi { axis: usize, inv_t: f64, d: f64 },
+    /// Three different moments: implicit midpoint rule, one corrector.
+    General,
+}
+
+impl Rot {
+    pub(super) fn of(inertia: &Vec3, single_centred: bool) -> Rot {
+        let (lo, hi) = (inertia.min(), inertia.max());
+        if single_centred {
+            return Rot::Point;
+        }
+        if hi - lo <= 1e-12 * hi {
+            return Rot::Iso;
+        }
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * hi;
+        let axis = if close(inertia.y, inertia.z) {
+            Some(0)
+        } else if close(inertia.x, inertia.z) {
+            Some(1)
+        } else if close(inertia.x, inertia.y) {
+            Some(2)
+        } else {
+            None
+        };
+        match axis {
+            Some(u) => {
+                let (a, b) = ((u + 1) % 3, (u + 2) % 3);
+                let it = 0.5 * (inertia[a] + inertia[b]);
+                Rot::Axi {
+                    axis: u,
+                    inv_t: 1.0 / it,
+                    d: 1.0 / inertia[u] - 1.0 / it,
+                }
+            }
+            None => Rot::General,
+        }
+    }
+}
+
+/// exp of a rotation vector `v` (angle |v| about v/|v|) as a unit quaternion, by the
+/// Taylor series of cos(θ/2) and sin(θ/2)/(θ/2) to the 8th order after halving the
+/// angle until θ/2 ≤ 1/8, then squaring back: only +, −, ×, / (no libm, no fused
+/// multiply–add), so the same bits on any x86-64. Truncation error below 3e-16 (the x^10 term).
+#[inline]
+pub(super) fn quat_exp(v: &Vec3) -> UnitQuaternion<f64> {
+    let mut h = v * 0.5;
+    let mut h2 = h.norm_squared();
+    let mut k = 0;
+    while h2 > 1.0 / 64.0 && k < 60 {
+        h *= 0.5;
+        h2 *= 0.25;
+        k += 1;
+    }
+    let c = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)));
+    let s = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)));
+    let mut q = Quaternion::new(c, s * h.x, s * h.y, s * h.z);
+    for _ in 0..k {
+        q = q * q;
+    }
+    // |q| = 1 to rounding (the series is exact to 3e-16); the body renormalises.
+    UnitQuaternion::new_unchecked(q)
+}
+
+/// Advances a body's orientation over `dt` with its angular momentum `l` held, sets its
+/// angular velocity, and returns its rotation matrix (body → world) at the new pose.
+#[inline]
+pub(super) fn turn(body: &mut Body, dt: f64) -> Matrix3<f64> {
+    match body.rot {
+        Rot::Point => {
+            body.w = body.l * body.inv_inertia.x;
+            Matrix3::identity()
+        }
+        Rot::Iso => {
+            body.w = body.l * body.inv_inertia.x;
+            body.q = quat_exp(&(body.w * dt)) * body.q;
+            body.q.renormalize_fast();
+            *body.q.to_rotation_matrix().matrix()
+        }
+        Rot::Axi { axis, inv_t, d } => {
+            let a = body
+                .q
+                .to_rotation_matrix()
+                .matrix()
+                .column(axis)
+                .into_owned();
+            let la = body.l.dot(&a);
+            let mut spin = Vec3::zeros();
+            spin[axis] = d * la * dt;
+            body.q = quat_exp(&(body.l * (inv_t * dt))) * body.q * quat_exp(&spin);
+            body.q.renormalize_fast();
+            let m = *body.q.to_rotation_matrix().matrix();
+            let a = m.column(axis).into_owned();
+            body.w = body.l * inv_t + a * (d * body.l.dot(&a));
+            m
+        }
+        Rot::General => {
+            let inv = body.inv_inertia;
+            let omega_at = |q: &UnitQuaternion<f64>, l: &Vec3| -> Vec3 {
+                let m = q.to_rotation_matrix();
+                m * (m.transpose() * l).component_mul(&inv)
+            };
+            let w0 = omega_at(&body.q, &body.l);
+            let q_pred = quat_exp(&(w0 * dt)) * body.q;
+            let wm = omega_at(&body.q.nlerp(&q_pred, 0.5), &body.l);
+            body.q = quat_exp(&(wm * dt)) * body.q;
+            body.q.renormalize_fast();
+            let m = *body.q.to_rotation_matrix().matrix();
+            body.w = m * (m.transpose() * body.l).component_mul(&inv);
+            m
+        }
+    }
+}
+
+/// The world inverse inertia of a body at rotation `m`, applied to `x`.
+#[inline]
+pub(super) fn inv_inertia_world(body: &Body, m: &Matrix3<f64>, x: &Vec3) -> Vec3 {
+    match body.rot {
+        Rot::Point | Rot::Iso => x * body.inv_inertia.x,
+        Rot::Axi { axis, inv_t, d } => {
+            let a = m.column(axis).into_owned();
+            x * inv_t + a * (d * x.dot(&a))
+        }
+        Rot::General => m * (m.transpose() * x).component_mul(&body.inv_inertia),
     }
 }

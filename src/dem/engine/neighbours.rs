@@ -2,6 +2,31 @@
 //! of contact history, body-pair groups, wall candidates and the periodic spatial sort.
 
 use super::*;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+use std::sync::atomic::AtomicU32;
+
+/// Spheres per task of the neighbour search.
+const NEIGHBOUR_RUN: usize = 256;
+
+/// The multiplicative hash of rustc's `FxHasher` (no SipHash: the keys are body indices,
+/// not attacker-chosen). Deterministic: it has no random seed.
+#[derive(Default)]
+struct FxHasher(u64);
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
 
 impl Simulation {
     // ----------------------------------------------------------------- neighbours
@@ -88,10 +113,10 @@ impl Simulation {
         let reach_extra = self.r_max + 0.5 * s_max + gap;
         let pr = &self.sph.pos_r;
         let sbody = &self.sph.body;
-        let find = |i: usize| -> Vec<u32> {
+        // The candidates j > i of sphere i (another body, within the cut), in any order.
+        let near = |i: usize, out: &mut Vec<u32>| {
             let a = pr[i];
             let reach = a[3] + 0.5 * sskin[i] + reach_extra;
-            let mut out = Vec::new();
             let c0 = [0, 1, 2]
                 .map(|d| (((a[d] - reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
             let c1 = [0, 1, 2]
@@ -117,18 +142,38 @@ impl Simulation {
                     }
                 }
             }
-            out.sort_unstable();
-            out
         };
-        let lists: Vec<Vec<u32>> = if self.threads == 1 {
-            (0..ns).map(find).collect()
+        // One flat list: spheres in runs of NEIGHBOUR_RUN, each run filling its own flat
+        // vector (no vector per sphere), each sphere's candidates sorted by j; the runs are
+        // then joined in order. The result depends on the spheres alone, not on the threads.
+        let run = |r: usize| -> (Vec<u32>, Vec<u32>) {
+            let (i0, i1) = (r * NEIGHBOUR_RUN, ((r + 1) * NEIGHBOUR_RUN).min(ns));
+            let mut counts = Vec::with_capacity(i1 - i0);
+            let mut items = Vec::with_capacity(16 * (i1 - i0));
+            for i in i0..i1 {
+                let s = items.len();
+                near(i, &mut items);
+                items[s..].sort_unstable();
+                counts.push((items.len() - s) as u32);
+            }
+            (counts, items)
+        };
+        let nruns = ns.div_ceil(NEIGHBOUR_RUN);
+        let runs: Vec<(Vec<u32>, Vec<u32>)> = if self.threads == 1 {
+            (0..nruns).map(run).collect()
         } else {
-            (0..ns)
-                .into_par_iter()
-                .with_min_len(256)
-                .map(find)
-                .collect()
+            (0..nruns).into_par_iter().map(run).collect()
         };
+        let mut nstart = Vec::with_capacity(ns + 1);
+        nstart.push(0u32);
+        let mut nlist = Vec::with_capacity(runs.iter().map(|r| r.1.len()).sum());
+        for (counts, items) in &runs {
+            for c in counts {
+                nstart.push(nstart[nstart.len() - 1] + c);
+            }
+            nlist.extend_from_slice(items);
+        }
+        let list = |i: usize| &nlist[nstart[i] as usize..nstart[i + 1] as usize];
         // Blocks: contiguous runs of bodies (and their spheres) whose count depends only
         // on the scene size, never on the thread count. Pairs inside a block are summed by
         // scatter in the pair pass; pairs across blocks are stored and gathered.
@@ -166,7 +211,7 @@ impl Simulation {
             }
         }
         // Intra-block pairs block by block (ascending i, j), then cross pairs (ascending i, j).
-        let total: usize = lists.iter().map(|l| l.len()).sum();
+        let total = nlist.len();
         let mut pi = Vec::with_capacity(total);
         let mut pj = Vec::with_capacity(total);
         let mut seg = vec![[0u32; 2]; ns];
@@ -174,7 +219,7 @@ impl Simulation {
             blk.k0 = pi.len();
             for i in blk.s0..blk.s1 {
                 seg[i][0] = pi.len() as u32;
-                for &j in lists[i].iter().take_while(|&&j| (j as usize) < blk.s1) {
+                for &j in list(i).iter().take_while(|&&j| (j as usize) < blk.s1) {
                     pi.push(i as u32);
                     pj.push(j);
                 }
@@ -185,9 +230,9 @@ impl Simulation {
         let kc0 = pi.len();
         let mut pstart = Vec::with_capacity(ns + 1);
         for blk in &blocks {
-            for (i, list) in lists.iter().enumerate().take(blk.s1).skip(blk.s0) {
+            for i in blk.s0..blk.s1 {
                 pstart.push(pi.len() as u32);
-                for &j in list.iter().skip_while(|&&j| (j as usize) < blk.s1) {
+                for &j in list(i).iter().skip_while(|&&j| (j as usize) < blk.s1) {
                     pi.push(i as u32);
                     pj.push(j);
                 }
@@ -259,10 +304,10 @@ impl Simulation {
             })
             .collect();
         // Body-pair groups: the sphere pairs of two clumps act in parallel on the same
-        // two masses (see `pair_pass`).
+        // two masses (see `pair_pass`). Numbered by first appearance; the numbering does
+        // not change any result (only the count of each group is read).
         {
-            let mut map: std::collections::HashMap<(u32, u32), u32> =
-                std::collections::HashMap::new();
+            let mut map: HashMap<u64, u32, BuildHasherDefault<FxHasher>> = HashMap::default();
             let mut next = 0u32;
             self.pairs.group = pi
                 .iter()
@@ -274,7 +319,8 @@ impl Simulation {
                     let g = if single {
                         next
                     } else {
-                        *map.entry((bi.min(bj), bi.max(bj))).or_insert(next)
+                        let key = (u64::from(bi.min(bj)) << 32) | u64::from(bi.max(bj));
+                        *map.entry(key).or_insert(next)
                     };
                     if g == next {
                         next += 1;
@@ -282,7 +328,14 @@ impl Simulation {
                     g
                 })
                 .collect();
+            // Counts of the carried-over contacts; from here on the pair kernel counts.
             self.pairs.group_count = vec![0; next as usize];
+            self.pairs.group_next = (0..next).map(|_| AtomicU32::new(0)).collect();
+            if (next as usize) < self.pairs.group.len() {
+                for (g, &a) in self.pairs.group.iter().zip(&self.pairs.active) {
+                    self.pairs.group_count[*g as usize] += u32::from(a);
+                }
+            }
         }
         self.pairs.i = pi;
         self.pairs.j = pj;

@@ -106,6 +106,20 @@ impl Tri {
             (p, _) => p,
         }
     }
+
+    /// The closest point to `q` when `q` lies within 2 `tol` of the triangle's box, else
+    /// a vertex (farther than `tol` from `q`, as the closest point is): all that
+    /// `resolve` asks of a feature it tests `q` against, without the closest-point work
+    /// for the triangles nowhere near.
+    #[inline]
+    fn closest_if_near(&self, q: &Vec3, tol: f64) -> Vec3 {
+        let m = 2.0 * tol;
+        if (0..3).any(|k| q[k] < self.lo[k] - m || q[k] > self.hi[k] + m) {
+            self.v[0]
+        } else {
+            self.closest(q)
+        }
+    }
 }
 
 /// A triangle mesh wall (thin, two-sided). Contact features are the triangles' indices
@@ -240,7 +254,7 @@ impl Mesh {
             push_contact(c, p, fallback, radius, reach, t as u32, out);
         }
         resolve(out, start, self.tol, |f, q| {
-            self.tris[f as usize].closest(q)
+            self.tris[f as usize].closest_if_near(q, self.tol)
         });
         for w in &mut out[start..] {
             w.feature = self.tris[w.feature as usize].id;
@@ -341,7 +355,7 @@ impl Surface for Mesh {
             }
         }
         resolve(out, start, self.tol, |f, q| {
-            self.tris[f as usize].closest(q)
+            self.tris[f as usize].closest_if_near(q, self.tol)
         });
         for w in &mut out[start..] {
             w.feature = self.tris[w.feature as usize].id;
