@@ -40,6 +40,7 @@ fn pile_scene(p: &Pile) -> Scene {
         template: 0,
         mass: p.n as f64 * m,
         rate: Some(p.n as f64 * m / 0.1),
+        classes: Vec::new(),
     }];
     if p.clumps {
         templates.push(Template {
@@ -51,6 +52,7 @@ fn pile_scene(p: &Pile) -> Scene {
             template: 1,
             mass: 0.3 * p.n as f64 * m,
             rate: None,
+            classes: Vec::new(),
         });
     }
     Scene {
@@ -253,11 +255,13 @@ fn neighbour_list_is_exact_with_mixed_sizes() {
             template: 0,
             mass: 150.0 * m1,
             rate: None,
+            classes: Vec::new(),
         },
         FactoryItem {
             template: 1,
             mass: 1500.0 * m1 / 64.0,
             rate: None,
+            classes: Vec::new(),
         },
     ];
     scene.factories[0].region = Region::Box {

@@ -93,6 +93,7 @@ fn mixed_feed_in_moving_tube_is_thread_independent() {
         template: 1,
         mass: 1e-4,
         rate: Some(0.01),
+        classes: Vec::new(),
     });
     s.factories[0].items[0].rate = Some(0.05);
     s.walls[1].motion = Some(Motion {

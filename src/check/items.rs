@@ -344,7 +344,12 @@ impl Checker<'_> {
                     }
                     let half = if key == "diameter" { 0.5 } else { 1.0 };
                     let (smallest, classes) = self.size_distribution(d, key)?;
-                    return Some((Shape::Sphere { radius: smallest * half }, classes));
+                    return Some((
+                        Shape::Sphere {
+                            radius: smallest * half,
+                        },
+                        classes,
+                    ));
                 }
             }
         }

@@ -71,12 +71,21 @@ impl Checker<'_> {
                         "sigma",
                         &["median", "sigma", "min", "max", "by", "classes"],
                     ),
-                    _ => ("size", "spread", &["size", "spread", "min", "max", "classes"]),
+                    _ => (
+                        "size",
+                        "spread",
+                        &["size", "spread", "min", "max", "classes"],
+                    ),
                 };
                 self.args_only(d, allowed, &what);
                 let length = |c: &mut Self, k: &str, ex: &str| {
                     c.arg(d, k, &what, ex).and_then(|a| {
-                        c.bounded(&a.value, Dim::LENGTH, Bounds::POSITIVE, &format!("{what} {k}"))
+                        c.bounded(
+                            &a.value,
+                            Dim::LENGTH,
+                            Bounds::POSITIVE,
+                            &format!("{what} {k}"),
+                        )
                     })
                 };
                 let m = length(self, centre, "1 mm");
@@ -88,7 +97,12 @@ impl Checker<'_> {
                     Dim::NONE
                 };
                 let s = self.arg(d, spread, &what, "0.1").and_then(|a| {
-                    self.bounded(&a.value, spread_dim, Bounds::POSITIVE, &format!("{what} {spread}"))
+                    self.bounded(
+                        &a.value,
+                        spread_dim,
+                        Bounds::POSITIVE,
+                        &format!("{what} {spread}"),
+                    )
                 });
                 let by_mass = match d.named("by") {
                     None => d.name.name == "rosin_rammler",
@@ -115,7 +129,9 @@ impl Checker<'_> {
                 };
                 let (m, lo, hi, s) = (m?, lo?, hi?, s?);
                 if lo >= hi {
-                    let span = d.named("min").map_or(d.span, |a| a.span.join(d.named("max").map_or(a.span, |b| b.span)));
+                    let span = d.named("min").map_or(d.span, |a| {
+                        a.span.join(d.named("max").map_or(a.span, |b| b.span))
+                    });
                     self.err(
                         Diagnostic::new(Code::EmptyRange, span, format!("{what}: `min` must be below `max`"))
                             .label("empty truncation")
@@ -158,9 +174,13 @@ impl Checker<'_> {
                 };
                 let Some(text) = self.files.read(&path) else {
                     self.err(
-                        Diagnostic::new(Code::FileNotFound, span, format!("size table `{path}` not found"))
-                            .label("no such file")
-                            .help("the path is relative to the spec's folder"),
+                        Diagnostic::new(
+                            Code::FileNotFound,
+                            span,
+                            format!("size table `{path}` not found"),
+                        )
+                        .label("no such file")
+                        .help("the path is relative to the spec's folder"),
                     );
                     return None;
                 };
@@ -198,13 +218,22 @@ impl Checker<'_> {
             );
             return None;
         }
-        let smallest = classes.iter().map(|(x, _)| *x).fold(f64::INFINITY, f64::min);
+        let smallest = classes
+            .iter()
+            .map(|(x, _)| *x)
+            .fold(f64::INFINITY, f64::min);
         // Number and mass fractions: mass ∝ number × size³.
         let (number, mass): (Vec<f64>, Vec<f64>) = if by_mass {
-            let n: Vec<f64> = classes.iter().map(|(x, w)| w / (x / smallest).powi(3)).collect();
+            let n: Vec<f64> = classes
+                .iter()
+                .map(|(x, w)| w / (x / smallest).powi(3))
+                .collect();
             (n, classes.iter().map(|(_, w)| *w).collect())
         } else {
-            let m: Vec<f64> = classes.iter().map(|(x, w)| w * (x / smallest).powi(3)).collect();
+            let m: Vec<f64> = classes
+                .iter()
+                .map(|(x, w)| w * (x / smallest).powi(3))
+                .collect();
             (classes.iter().map(|(_, w)| *w).collect(), m)
         };
         let (sn, sm): (f64, f64) = (number.iter().sum(), mass.iter().sum());
@@ -224,9 +253,13 @@ impl Checker<'_> {
     fn length_list(&mut self, v: &ast::Value, what: &str) -> Option<Vec<f64>> {
         let ValueKind::List(items) = &v.kind else {
             self.err(
-                Diagnostic::new(Code::WrongValue, v.span, format!("{what}s are a list, found {}", v.describe()))
-                    .label("expected `[...]`")
-                    .help("write e.g. `sizes [0.9 mm, 1 mm, 1.1 mm]`"),
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    format!("{what}s are a list, found {}", v.describe()),
+                )
+                .label("expected `[...]`")
+                .help("write e.g. `sizes [0.9 mm, 1 mm, 1.1 mm]`"),
             );
             return None;
         };
@@ -245,9 +278,13 @@ impl Checker<'_> {
         }
         if out.is_empty() {
             self.err(
-                Diagnostic::new(Code::WrongValue, v.span, format!("{what}s: the list is empty"))
-                    .label("no sizes")
-                    .help("write e.g. `sizes [0.9 mm, 1 mm, 1.1 mm]`"),
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    format!("{what}s: the list is empty"),
+                )
+                .label("no sizes")
+                .help("write e.g. `sizes [0.9 mm, 1 mm, 1.1 mm]`"),
             );
             return None;
         }
@@ -258,9 +295,13 @@ impl Checker<'_> {
     fn fraction_list(&mut self, v: &ast::Value, what: &str) -> Option<Vec<f64>> {
         let ValueKind::List(items) = &v.kind else {
             self.err(
-                Diagnostic::new(Code::WrongValue, v.span, format!("{what}s are a list, found {}", v.describe()))
-                    .label("expected `[...]`")
-                    .help("write e.g. `mass [30 %, 40 %, 30 %]`"),
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    format!("{what}s are a list, found {}", v.describe()),
+                )
+                .label("expected `[...]`")
+                .help("write e.g. `mass [30 %, 40 %, 30 %]`"),
             );
             return None;
         };
@@ -297,10 +338,17 @@ fn parse_sieve(text: &str) -> Result<(Vec<(f64, f64)>, bool), String> {
     let factor = |i: usize, want: Dim| -> Result<f64, String> {
         match unit_of(i) {
             None if want == Dim::NONE => Ok(1.0),
-            None => Err(format!("column `{}` needs a unit, e.g. `size [mm]`", header[i])),
+            None => Err(format!(
+                "column `{}` needs a unit, e.g. `size [mm]`",
+                header[i]
+            )),
             Some(u) => match parse_unit(&u) {
                 Some((f, d)) if d == want => Ok(f),
-                _ => Err(format!("column `{}`: `{u}` is not {}", header[i], want.name())),
+                _ => Err(format!(
+                    "column `{}`: `{u}` is not {}",
+                    header[i],
+                    want.name()
+                )),
             },
         }
     };

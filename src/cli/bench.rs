@@ -135,6 +135,7 @@ pub fn pour_scene(n: usize, cell_radii: f64, skin_radii: f64) -> Scene {
                 template: 0,
                 mass: n as f64 * m,
                 rate: None,
+                classes: Vec::new(),
             }],
             velocity: [0.0; 3],
             random_orientation: false,

@@ -530,7 +530,7 @@ impl Simulation {
                     .iter()
                     .zip(&st.inserted)
                     .map(|(it, n)| {
-                        let m = self.props[it.template].mass;
+                        let m = self.item_mass(it);
                         let want = (it.mass / m + 0.5).floor();
                         (want - *n as f64).max(0.0) * m
                     })

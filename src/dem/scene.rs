@@ -163,14 +163,19 @@ impl Region {
 }
 
 /// How much of one template a factory makes.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FactoryItem {
     pub template: usize,
     /// Total mass to create, kg. Particles are whole: creation stops at the last particle
-    /// whose mass does not exceed the target by more than half a particle.
+    /// whose mass does not exceed the target by more than half a particle (of the mean
+    /// mass, for a size distribution).
     pub mass: f64,
     /// Mass rate, kg/s; `None`: everything at the factory's start time.
     pub rate: Option<f64>,
+    /// A size distribution: (template, cumulative number fraction) per class, the last
+    /// ending at 1. Each particle's class is drawn from the factory's stream; `template`
+    /// is then unused. Empty: every particle is `template`.
+    pub classes: Vec<(usize, f64)>,
 }
 
 /// Dynamic insertion of particles: random, non-overlapping, seeded placement.
@@ -582,7 +587,9 @@ impl Scene {
         }
         for (k, f) in scene.factories.iter().enumerate() {
             for it in &f.items {
-                if it.template >= scene.templates.len() {
+                if it.template >= scene.templates.len()
+                    || it.classes.iter().any(|(t, _)| *t >= scene.templates.len())
+                {
                     return Err(bad(format!("factory {k}: no template {}", it.template)));
                 }
                 if !(it.mass >= 0.0 && it.mass.is_finite())

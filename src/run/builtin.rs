@@ -170,18 +170,28 @@ pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, Ru
         let mut items = Vec::new();
         let mut rmax: f64 = 0.0;
         for feed in &f.feeds {
-            let t = template_of(
-                spec,
-                &mut templates,
-                &feed.particle,
-                r(&feed.scale) * fid.coarse_grain_for(&feed.particle),
-            )?;
+            let k = r(&feed.scale) * fid.coarse_grain_for(&feed.particle);
+            let t = template_of(spec, &mut templates, &feed.particle, k)?;
             rmax = rmax.max(bounding_radius(&templates[t].shape));
+            // A size distribution: one template per class, drawn by number at insertion.
+            let mut classes = Vec::new();
+            let mut cum = 0.0;
+            let sizes = spec
+                .particles
+                .get(&feed.particle)
+                .map_or(&[][..], |p| &p.sizes[..]);
+            for (i, c) in sizes.iter().enumerate() {
+                let tc = template_of(spec, &mut templates, &feed.particle, k * c.scale)?;
+                rmax = rmax.max(bounding_radius(&templates[tc].shape));
+                cum += c.number;
+                classes.push((tc, if i + 1 == sizes.len() { 1.0 } else { cum }));
+            }
             // The fidelity's mass scale keeps the pour's duration: mass and rate together.
             items.push(dem::FactoryItem {
                 template: t,
                 mass: r(&feed.mass) * fid.mass_scale,
                 rate: Some(r(&feed.rate) * fid.mass_scale),
+                classes,
             });
         }
         let region = factory_region(&f.region, test, req, rmax)

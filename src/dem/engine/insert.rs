@@ -6,6 +6,20 @@ use nalgebra::Quaternion;
 impl Simulation {
     // ----------------------------------------------------------------- insertion
 
+    /// The (mean) particle mass of a factory item, kg.
+    pub(super) fn item_mass(&self, it: &super::super::scene::FactoryItem) -> f64 {
+        if it.classes.is_empty() {
+            return self.props[it.template].mass;
+        }
+        let mut prev = 0.0;
+        let mut m = 0.0;
+        for (t, cum) in &it.classes {
+            m += (cum - prev) * self.props[*t].mass;
+            prev = *cum;
+        }
+        m
+    }
+
     pub(super) fn insert(&mut self) {
         let t = self.time;
         for fi in 0..self.factories.len() {
@@ -17,7 +31,7 @@ impl Simulation {
             let mut missing: Vec<u64> = Vec::new();
             let mut all_done = true;
             for (k, it) in spec.items.iter().enumerate() {
-                let m = self.props[it.template].mass;
+                let m = self.item_mass(it);
                 let total = (it.mass / m + 0.5).floor() as u64;
                 let due_mass = match it.rate {
                     None => it.mass,
@@ -45,7 +59,7 @@ impl Simulation {
                         continue;
                     }
                     any = true;
-                    let tpl = spec.items[k].template;
+                    let tpl = draw_class(&spec.items[k], &mut rng);
                     match placer.place(self, tpl, &spec, &mut rng) {
                         Some((pos, q)) => {
                             let v = Vec3::from(spec.velocity);
@@ -224,4 +238,17 @@ impl Placer {
         }
         None
     }
+}
+
+/// The template of the next particle of an item: a class drawn by its number fraction.
+fn draw_class(it: &super::super::scene::FactoryItem, rng: &mut SplitMix64) -> usize {
+    if it.classes.is_empty() {
+        return it.template;
+    }
+    let u = rng.next_f64();
+    it.classes
+        .iter()
+        .find(|(_, cum)| u < *cum)
+        .or(it.classes.last())
+        .map_or(it.template, |(t, _)| *t)
 }
