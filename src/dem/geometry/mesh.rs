@@ -106,6 +106,20 @@ impl Tri {
             (p, _) => p,
         }
     }
+
+    /// The closest point to `q` when `q` lies within 2 `tol` of the triangle's box, else
+    /// a vertex (farther than `tol` from `q`, as the closest point is): all that
+    /// `resolve` asks of a feature it tests `q` against, without the closest-point work
+    /// for the triangles nowhere near.
+    #[inline]
+    fn closest_if_near(&self, q: &Vec3, tol: f64) -> Vec3 {
+        let m = 2.0 * tol;
+        if (0..3).any(|k| q[k] < self.lo[k] - m || q[k] > self.hi[k] + m) {
+            self.v[0]
+        } else {
+            self.closest(q)
+        }
+    }
 }
 
 /// A triangle mesh wall (thin, two-sided). Contact features are the triangles' indices
@@ -220,6 +234,33 @@ impl Mesh {
         self.tris.iter().map(|t| (t.v, t.n))
     }
 
+    /// [`Surface::contacts`] without the grid: every triangle is tested, in input order.
+    /// The reference the grid is tested against (`tests/geom_mesh.rs`); O(triangles).
+    pub fn contacts_brute_force(
+        &self,
+        c: &Vec3,
+        radius: f64,
+        reach: f64,
+        out: &mut Vec<WallContact>,
+    ) {
+        let start = out.len();
+        for (t, tri) in self.tris.iter().enumerate() {
+            let p = tri.closest(c);
+            let fallback = if (c - p).dot(&tri.n) >= 0.0 {
+                tri.n
+            } else {
+                -tri.n
+            };
+            push_contact(c, p, fallback, radius, reach, t as u32, out);
+        }
+        resolve(out, start, self.tol, |f, q| {
+            self.tris[f as usize].closest_if_near(q, self.tol)
+        });
+        for w in &mut out[start..] {
+            w.feature = self.tris[w.feature as usize].id;
+        }
+    }
+
     #[inline]
     fn cell_of(&self, x: f64, k: usize) -> usize {
         let f = ((x - self.lo[k]) / self.cell).floor();
@@ -314,7 +355,7 @@ impl Surface for Mesh {
             }
         }
         resolve(out, start, self.tol, |f, q| {
-            self.tris[f as usize].closest(q)
+            self.tris[f as usize].closest_if_near(q, self.tol)
         });
         for w in &mut out[start..] {
             w.feature = self.tris[w.feature as usize].id;
