@@ -32,6 +32,9 @@ pub struct Common {
     /// Replicate seeds per measured condition
     #[arg(long, default_value_t = 3)]
     pub replicates: usize,
+    /// Replicates a failing condition may grow to (doubling; default 4 × --replicates)
+    #[arg(long, value_name = "R")]
+    pub max_replicates: Option<usize>,
     /// Fidelity preset (default: the study's)
     #[arg(long)]
     pub fidelity: Option<String>,
@@ -55,11 +58,11 @@ pub struct Common {
 pub struct Args {
     #[command(flatten)]
     pub common: Common,
-    /// Re-calibrate the free parameters against all measurements first (Levenberg–Marquardt)
+    /// Re-calibrate the free parameters against all measurements first (scan, then Levenberg–Marquardt)
     #[arg(long)]
     pub fit: bool,
-    /// Levenberg–Marquardt iterations of --fit
-    #[arg(long, default_value_t = 4)]
+    /// Levenberg–Marquardt iterations of --fit (at most; it stops when χ² stops falling)
+    #[arg(long, default_value_t = 8)]
     pub iterations: usize,
 }
 
@@ -187,7 +190,9 @@ pub fn sim<'a>(s: &'a Setup, c: &Common, progress: &'a (dyn Fn(Event) + Sync)) -
         workers: s.jobs,
         fidelity: s.fidelity.clone(),
         replicates: c.replicates,
+        max_replicates: c.max_replicates.unwrap_or(4 * c.replicates),
         progress,
+        computed: Default::default(),
     }
 }
 
@@ -315,7 +320,10 @@ pub fn run(args: &Args) -> ExitCode {
             &s.point,
             &free,
             &sim,
-            args.iterations,
+            &recalibrate::Lm {
+                iterations: args.iterations,
+                scan: true,
+            },
             "calibrate",
             None,
         ) {

@@ -10,8 +10,8 @@ use std::process::ExitCode;
 pub struct Args {
     #[command(flatten)]
     pub common: Common,
-    /// Levenberg–Marquardt iterations of each refit (the re-calibration and every candidate)
-    #[arg(long, default_value_t = 2)]
+    /// Levenberg–Marquardt iterations of each refit (the re-calibration and every candidate), at most
+    #[arg(long, default_value_t = 6)]
     pub iterations: usize,
 }
 

@@ -17,12 +17,26 @@ pub struct Applied {
     pub parameter: String,
     /// The new free parameter (its start value: the effect off, or the spec's old value).
     pub new_parameter: Option<(String, f64)>,
+    /// A size the language cannot make a parameter of (an aspect ratio, a size spread):
+    /// the probe fits it by building the spec at each value.
+    pub knob: Option<Knob>,
     pub spec: Spec,
     /// The lines to add to the spec, or to put in place of the lines of the same item.
     pub spec_lines: Vec<String>,
     pub physics: &'static str,
     /// The effect acts more on small particles (for the reading of a size trend).
     pub size_dependent: bool,
+}
+
+/// A fitted size of an effect that is not a spec parameter: `build` makes the spec and
+/// its lines at a value in `low ..= high` (in `unit`, as shown to people).
+#[derive(Clone, Debug)]
+pub struct Knob {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub low: f64,
+    pub high: f64,
+    pub build: fn(&Spec, f64) -> Result<(Spec, Vec<String>), String>,
 }
 
 /// A catalogue entry that does not apply to this spec, and why.
@@ -187,6 +201,7 @@ fn jkr(spec: &Spec) -> Result<Applied, String> {
         effect: "jkr_cohesion",
         parameter: name.clone(),
         new_parameter: Some((name, 0.0)),
+        knob: None,
         spec: s,
         spec_lines: lines,
         physics: "JKR cohesion: an adhesive pull-off force 1.5 π γ R* per contact against a weight ∝ R³, so its relative effect grows as 1/d² (Bond number ∝ γ/(ρ g d²)): heaps stand higher and steeper, most for the smallest particles",
@@ -230,6 +245,7 @@ fn rolling(spec: &Spec) -> Result<Applied, String> {
         effect: "rolling_resistance",
         parameter: name.clone(),
         new_parameter: Some((name, 0.0)),
+        knob: None,
         spec: s,
         spec_lines: lines,
         physics: "rolling resistance: a torque against rolling (non-sphericity, surface roughness) that lets heaps of round grains stand steeper; the same for every particle size",
@@ -274,6 +290,7 @@ fn wall_friction(spec: &Spec) -> Result<Applied, String> {
         effect: "wall_friction",
         parameter: name.clone(),
         new_parameter: Some((name, old.clamp(0.1, 0.9))),
+        knob: None,
         spec: s,
         spec_lines: lines,
         physics: "particle–wall friction: how strongly the bodies (plate, container, funnel) hold the particles touching them; matters most where the walls are large against the bulk",
@@ -281,8 +298,43 @@ fn wall_friction(spec: &Spec) -> Result<Applied, String> {
     })
 }
 
-/// Aspect ratio of the elongation probe: two-sphere cylinders 1.5 diameters long.
-pub const ELONGATION_ASPECT: f64 = 1.5;
+/// Aspect ratios the elongation probe fits over.
+pub const ASPECT: (f64, f64) = (1.2, 3.0);
+
+/// Spheres of a cylinder clump of aspect ratio `a`: centres at most half a diameter
+/// apart, so the surface has no deep waist: ⌈2a − 1⌉, at least 2.
+pub fn spheres_for(a: f64) -> u32 {
+    ((2.0 * a - 1.0 - 1e-9).ceil() as u32).max(2)
+}
+
+/// `x` in mm to six decimals.
+fn mm(x: f64) -> String {
+    num((x * 1e3 * 1e6).round() / 1e6)
+}
+
+/// Every sphere made a cylinder clump of aspect ratio `a` (the same diameter).
+fn elongate(spec: &Spec, a: f64) -> Result<(Spec, Vec<String>), String> {
+    let mut s = spec.clone();
+    let mut lines = Vec::new();
+    let k = spheres_for(a);
+    for (name, p) in s.particles.iter_mut() {
+        if let Shape::Sphere { radius } = p.shape {
+            let d = 2.0 * radius;
+            p.shape = Shape::Cylinder {
+                length: a * d,
+                diameter: d,
+                spheres: k,
+            };
+            lines.push(format!(
+                "particle {name} {{ material {}  shape cylinder(length {} mm, diameter {} mm, spheres {k}) }}",
+                p.material,
+                mm(a * d),
+                mm(d)
+            ));
+        }
+    }
+    Ok((s, lines))
+}
 
 fn elongation(spec: &Spec) -> Result<Applied, String> {
     if spec
@@ -292,28 +344,18 @@ fn elongation(spec: &Spec) -> Result<Applied, String> {
     {
         return Err("the particles are not all spheres already".into());
     }
-    let mut s = spec.clone();
-    let mut lines = Vec::new();
-    for (name, p) in s.particles.iter_mut() {
-        if let Shape::Sphere { radius } = p.shape {
-            let d = 2.0 * radius;
-            p.shape = Shape::Cylinder {
-                length: ELONGATION_ASPECT * d,
-                diameter: d,
-                spheres: 2,
-            };
-            lines.push(format!(
-                "particle {name} {{ material {}  shape cylinder(length {} mm, diameter {} mm, spheres 2) }}",
-                p.material,
-                num((ELONGATION_ASPECT * d * 1e3 * 1e6).round() / 1e6),
-                num((d * 1e3 * 1e6).round() / 1e6)
-            ));
-        }
-    }
+    let (s, lines) = elongate(spec, 1.5)?;
     Ok(Applied {
         effect: "elongation",
-        parameter: format!("aspect ratio {ELONGATION_ASPECT} (two-sphere clumps; shapes take no parameter)"),
+        parameter: "aspect ratio".into(),
         new_parameter: None,
+        knob: Some(Knob {
+            name: "aspect ratio",
+            unit: "",
+            low: ASPECT.0,
+            high: ASPECT.1,
+            build: elongate,
+        }),
         spec: s,
         spec_lines: lines,
         physics: "particle elongation: interlocking multi-sphere particles resist rolling and pack looser; the same for every particle size",
@@ -321,10 +363,12 @@ fn elongation(spec: &Spec) -> Result<Applied, String> {
     })
 }
 
-/// Relative size spread of the polydispersity probe: half the mass at 0.8 d, half at 1.2 d.
-pub const SPREAD: f64 = 0.2;
+/// Relative size spreads the polydispersity probe fits over: half the mass at (1 − w) d,
+/// half at (1 + w) d.
+pub const SPREAD: (f64, f64) = (0.05, 0.4);
 
-fn polydispersity(spec: &Spec) -> Result<Applied, String> {
+/// Every feed split into two halves at (1 ∓ w) of its scale.
+fn spread(spec: &Spec, w: f64) -> Result<(Spec, Vec<String>), String> {
     let mut s = spec.clone();
     let mut lines = Vec::new();
     for (tname, t) in s.tests.iter_mut() {
@@ -338,7 +382,7 @@ fn polydispersity(spec: &Spec) -> Result<Applied, String> {
                         "test `{tname}`: a feed's mass, rate or scale is a condition, and the language has no arithmetic to split it into size fractions"
                     ));
                 };
-                for f in [1.0 - SPREAD, 1.0 + SPREAD] {
+                for f in [1.0 - w, 1.0 + w] {
                     let mut g = feed.clone();
                     g.mass = Val::Fixed(m / 2.0);
                     g.rate = Val::Fixed(r / 2.0);
@@ -348,7 +392,7 @@ fn polydispersity(spec: &Spec) -> Result<Applied, String> {
                         g.particle,
                         num(m / 2.0 * 1e3),
                         num(r / 2.0 * 1e3),
-                        num(k * f)
+                        num((k * f * 1e6).round() / 1e6)
                     ));
                     feeds.push(g);
                 }
@@ -359,13 +403,70 @@ fn polydispersity(spec: &Spec) -> Result<Applied, String> {
     if lines.is_empty() {
         return Err("no feed".into());
     }
+    Ok((s, lines))
+}
+
+fn polydispersity(spec: &Spec) -> Result<Applied, String> {
+    let (s, lines) = spread(spec, 0.2)?;
     Ok(Applied {
         effect: "polydispersity",
-        parameter: format!("size spread ±{} % (two fractions; sizes take no parameter)", SPREAD * 100.0),
+        parameter: "size spread".into(),
         new_parameter: None,
+        knob: Some(Knob {
+            name: "size spread",
+            unit: "",
+            low: SPREAD.0,
+            high: SPREAD.1,
+            build: spread,
+        }),
         spec: s,
         spec_lines: lines,
         physics: "size polydispersity: small grains fill the gaps between large ones, so the packing is denser and heaps flatter or steeper depending on segregation",
+        size_dependent: false,
+    })
+}
+
+fn restitution(spec: &Spec) -> Result<Applied, String> {
+    let pairs: Vec<usize> = (0..spec.interactions.len())
+        .filter(|&k| particle_pair(spec, &spec.interactions[k]))
+        .collect();
+    if pairs.is_empty() {
+        return Err("no particle–particle interaction".into());
+    }
+    let fixed: Vec<usize> = pairs
+        .iter()
+        .copied()
+        .filter(|&k| matches!(spec.interactions[k].restitution, Val::Fixed(_)))
+        .collect();
+    if fixed.len() < pairs.len() {
+        return Err("particle–particle restitution is a parameter already".into());
+    }
+    let old = spec.interactions[fixed[0]]
+        .restitution
+        .fixed()
+        .unwrap_or(0.5);
+    let mut s = spec.clone();
+    let name = fresh_name(spec, "e_pp");
+    let label = "particle-particle restitution";
+    add_parameter(&mut s, &name, label, 0.05, 0.95, Dim::NONE, "");
+    for &k in &fixed {
+        s.interactions[k].restitution = Val::Param(name.clone());
+        s.interactions[k].from_default = false;
+    }
+    let mut lines = vec![param_line(&name, label, "0.05 .. 0.95")];
+    lines.extend(
+        fixed
+            .iter()
+            .map(|&k| interaction_line(&s.interactions[k], &s.contact)),
+    );
+    Ok(Applied {
+        effect: "restitution",
+        parameter: name.clone(),
+        new_parameter: Some((name, old.clamp(0.05, 0.95))),
+        knob: None,
+        spec: s,
+        spec_lines: lines,
+        physics: "particle–particle restitution (damping): how much energy a collision keeps; a livelier pour spreads the heap, a damped one builds it up",
         size_dependent: false,
     })
 }
@@ -375,12 +476,13 @@ type Probe = fn(&Spec) -> Result<Applied, String>;
 
 /// Every catalogue effect, applied to `spec` where it applies.
 pub fn candidates(spec: &Spec) -> (Vec<Applied>, Vec<Skipped>) {
-    let all: [(&'static str, Probe); 5] = [
+    let all: [(&'static str, Probe); 6] = [
         ("rolling_resistance", rolling),
         ("jkr_cohesion", jkr),
         ("elongation", elongation),
         ("polydispersity", polydispersity),
         ("wall_friction", wall_friction),
+        ("restitution", restitution),
     ];
     let mut applied = Vec::new();
     let mut skipped = Vec::new();

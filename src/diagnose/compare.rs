@@ -1,11 +1,18 @@
 //! The model at every measured condition, with replicate seeds, against the measurements.
 //!
-//! Noise model (docs/diagnose.md): a measurement's standard uncertainty is u = sd/√n when
-//! it gives `n`, else its sd, else 0; the simulated value is the mean of R replicate runs
-//! with sample sd s (0 for one replicate), pooled as a coefficient of variation over the
-//! conditions of the same response ([`sigmas`]). The standardised residual of measured −
-//! simulated is z = r / √(u² + s²/R); when that denominator is 0 it is 1 % of |measured| (or 1e-12)
-//! and the row says so. χ² = Σ z², ν = N − (parameters fitted to these data), at least 1.
+//! Noise model (docs/diagnose.md, "Noise model and misfit"): a measurement's standard
+//! uncertainty is u = sd/√n when it gives `n` (estimated on n − 1 degrees of freedom), else
+//! its sd (taken as known), else 0. The simulated value is the mean of R replicate runs.
+//! Its scatter s is pooled over the conditions of the same (test, response) as a
+//! coefficient of variation, unless Bartlett's test says the conditions scatter unequally
+//! (p < [`HETERO_ALPHA`]): then each its own sd ([`sigmas`]). The residual measured − simulated has σ = √(u² + s²/R), with effective
+//! degrees of freedom by Welch–Satterthwaite; t = r/σ is referred to Student's t on them
+//! and reported as the normal score z of the same two-sided tail probability, so a
+//! scatter estimated from few runs does not pass for a known one. χ² = Σ z², ν = N −
+//! (parameters fitted to these data), at least 1. [`compare`] adds replicates where a
+//! measurement fails or is inconclusive (|t| > 2), up to [`Sim::max_replicates`]: a
+//! failure from a poor estimate of the scatter goes away with more runs, a real misfit
+//! stays and is confirmed.
 
 use super::Sim;
 use crate::check::Spec;
@@ -17,12 +24,40 @@ use serde::Serialize;
 /// |z| above this fails (a 95 % two-sided band).
 pub const PASS_Z: f64 = 2.0;
 
+/// The conditions of a response scatter each their own, not with a pooled coefficient of
+/// variation, when Bartlett's test of equal CVs gives p below this.
+pub const HETERO_ALPHA: f64 = 0.05;
+
 /// Simulated mean and replicate spread of one measurement.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Simulated {
     pub mean: f64,
     /// Sample standard deviation over the replicates (0 for one).
     pub sd: f64,
+    pub replicates: usize,
+}
+
+/// Which replicate scatter a residual's σ uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scatter {
+    /// The coefficient of variation pooled over the conditions of the same response.
+    Pooled,
+    /// The condition's own sample sd (it scatters significantly more than the others).
+    Own,
+    /// No replicate scatter (one run, or all runs equal).
+    None,
+}
+
+/// The noise of one residual: its σ, the effective degrees of freedom of σ² (infinite
+/// when every part of it is known), and the replicates it was estimated from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Noise {
+    pub sigma: f64,
+    pub df: f64,
+    pub floored: bool,
+    pub scatter: Scatter,
+    /// Replicate runs per condition planned for this measurement.
     pub replicates: usize,
 }
 
@@ -40,8 +75,15 @@ pub struct Row {
     pub replicates: usize,
     /// measured − simulated, SI.
     pub residual: f64,
-    /// Standard deviation of the residual, √(u² + s²/R) with the pooled s, SI.
+    /// Standard deviation of the residual, √(u² + s²/R), SI.
     pub sigma: f64,
+    /// Which simulated scatter σ uses.
+    pub scatter: Scatter,
+    /// Effective degrees of freedom of σ² (Welch–Satterthwaite); null when σ is known.
+    pub df: Option<f64>,
+    /// residual / σ, referred to Student's t on `df`.
+    pub t: f64,
+    /// The normal score with the two-sided tail probability of `t`: N(0, 1) under the model.
     pub z: f64,
     pub pass: bool,
     /// True when neither side had an uncertainty and the 1 % floor was used.
@@ -61,33 +103,27 @@ pub struct Comparison {
     /// √(mean (r/measured)²) over measurements with a non-zero measured value.
     pub rms_relative: f64,
     pub failures: usize,
+    /// Simulations behind this comparison (runs of every measured condition).
+    pub runs: usize,
 }
 
-/// The measurements' standard uncertainties.
-pub fn measured_u(spec: &Spec) -> Vec<f64> {
+/// The measurements' standard uncertainties and the degrees of freedom of each (n − 1
+/// when the sd is of n repeats, infinite when the sd is given alone or is 0).
+pub fn measured_u(spec: &Spec) -> Vec<(f64, f64)> {
     spec.measurements
         .iter()
         .map(|m| {
             let sd = m.sd.unwrap_or(0.0);
             match m.n {
-                Some(n) if n > 1 => sd / (n as f64).sqrt(),
-                _ => sd,
+                Some(n) if n > 1 && sd > 0.0 => (sd / (n as f64).sqrt(), (n - 1) as f64),
+                _ => (sd, f64::INFINITY),
             }
         })
         .collect()
 }
 
-/// The runs of every measured (test, condition) at `point`, R replicates each, through the
-/// store; one [`Simulated`] per measurement. A measurement none of whose runs produced the
-/// response is an error naming the reason.
-pub fn simulate(
-    spec: &Spec,
-    point: &IndexMap<String, f64>,
-    sim: &Sim,
-    label: &str,
-) -> Result<Vec<Simulated>, String> {
-    let set: Vec<(String, f64)> = point.iter().map(|(k, v)| (k.clone(), *v)).collect();
-    // One group of R jobs per distinct (test, conditions).
+/// The distinct measured (test, conditions) and the group of each measurement.
+fn groups(spec: &Spec) -> (Vec<(String, Vec<(String, f64)>)>, Vec<usize>) {
     let mut groups: Vec<(String, Vec<(String, f64)>)> = Vec::new();
     let mut group_of = Vec::new();
     for m in &spec.measurements {
@@ -101,38 +137,42 @@ pub fn simulate(
         };
         group_of.push(g);
     }
-    let r = sim.replicates.max(1);
-    let mut jobs = Vec::new();
-    for (test, at) in &groups {
-        for k in 0..r {
-            let req = crate::run::request(
-                spec,
-                test,
-                &set,
-                at,
-                run_seed(spec.study.seed, k),
-                &sim.fidelity,
-            )
-            .map_err(|e| e.to_string())?;
-            jobs.push(Job::new(spec, req, label, k));
-        }
+    (groups, group_of)
+}
+
+/// The runs of every measured (test, condition) at `point`, R replicates each, through the
+/// store; one [`Simulated`] per measurement. A measurement none of whose runs produced the
+/// response is an error naming the reason.
+pub fn simulate(
+    spec: &Spec,
+    point: &IndexMap<String, f64>,
+    sim: &Sim,
+    label: &str,
+) -> Result<Vec<Simulated>, String> {
+    let plan = vec![sim.replicates.max(1); spec.measurements.len()];
+    simulate_plan(spec, point, sim, label, &plan)
+}
+
+/// [`simulate`] with `plan[i]` replicates for measurement i (a condition measured by
+/// several responses runs the most any of them asks for), seeds `run_seed(seed, 0..R)`.
+pub fn simulate_plan(
+    spec: &Spec,
+    point: &IndexMap<String, f64>,
+    sim: &Sim,
+    label: &str,
+    plan: &[usize],
+) -> Result<Vec<Simulated>, String> {
+    let (groups, group_of) = groups(spec);
+    let mut reps = vec![1usize; groups.len()];
+    for (&g, &r) in group_of.iter().zip(plan) {
+        reps[g] = reps[g].max(r);
     }
-    let done = through_store(
-        spec,
-        sim.store,
-        sim.meshes,
-        &LocalPool {
-            workers: sim.workers,
-        },
-        label,
-        &jobs,
-        sim.progress,
-    )?;
+    let runs = run_groups(spec, point, sim, label, &groups, &reps)?;
     spec.measurements
         .iter()
         .zip(&group_of)
         .map(|(m, &g)| {
-            let runs = &done[g * r..(g + 1) * r];
+            let runs = &runs[g];
             let values: Vec<f64> = runs
                 .iter()
                 .filter_map(|d| d.record.response(&m.response))
@@ -163,6 +203,65 @@ pub fn simulate(
         .collect()
 }
 
+/// The runs of `groups` (test, condition values) at `point`, `reps[g]` replicates of
+/// group g with seeds `run_seed(seed, 0..R)`, through the store; counts the computed ones
+/// in `sim.computed`.
+pub fn run_groups(
+    spec: &Spec,
+    point: &IndexMap<String, f64>,
+    sim: &Sim,
+    label: &str,
+    groups: &[(String, Vec<(String, f64)>)],
+    reps: &[usize],
+) -> Result<Vec<Vec<crate::run::execute::Done>>, String> {
+    let set: Vec<(String, f64)> = point.iter().map(|(k, v)| (k.clone(), *v)).collect();
+    let mut jobs = Vec::new();
+    for ((test, at), &r) in groups.iter().zip(reps) {
+        for k in 0..r {
+            let req = crate::run::request(
+                spec,
+                test,
+                &set,
+                at,
+                run_seed(spec.study.seed, k),
+                &sim.fidelity,
+            )
+            .map_err(|e| e.to_string())?;
+            jobs.push(Job::new(spec, req, label, k));
+        }
+    }
+    let done = through_store(
+        spec,
+        sim.store,
+        sim.meshes,
+        &LocalPool {
+            workers: sim.workers,
+        },
+        label,
+        &jobs,
+        sim.progress,
+    )?;
+    sim.computed.fetch_add(
+        done.iter().filter(|d| !d.cached).count(),
+        std::sync::atomic::Ordering::Relaxed,
+    );
+    let mut it = done.into_iter();
+    Ok(reps
+        .iter()
+        .map(|&r| it.by_ref().take(r).collect())
+        .collect())
+}
+
+/// Runs a plan costs: the most replicates asked for at each distinct measured condition.
+pub fn plan_runs(spec: &Spec, plan: &[usize]) -> usize {
+    let (groups, group_of) = groups(spec);
+    let mut reps = vec![0usize; groups.len()];
+    for (&g, &r) in group_of.iter().zip(plan) {
+        reps[g] = reps[g].max(r);
+    }
+    reps.iter().sum()
+}
+
 /// Mean and sample standard deviation (0 for fewer than two values).
 pub fn mean_sd(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
@@ -186,44 +285,123 @@ pub fn describe_at(at: &[(String, f64)]) -> String {
         .join(", ")
 }
 
-/// The standard deviation of each residual: √(u² + s²/R), floored (see the module doc).
-/// s is pooled over the measured conditions of the same (test, response) as a coefficient
-/// of variation, CV² = Σ (Rᵢ − 1)(sᵢ/mᵢ)² / Σ (Rᵢ − 1), s = CV·|m|: a replicate sd from
-/// R = 3 runs has 2 degrees of freedom and alone would make z, and χ², erratic.
-pub fn sigmas(spec: &Spec, sims: &[Simulated]) -> Vec<(f64, bool)> {
+/// Bartlett's test of equal variances: `parts` are (degrees of freedom, variance) of k ≥ 2
+/// groups; T = (Σν) ln s_p² − Σ νᵢ ln sᵢ², divided by C = 1 + (Σ 1/νᵢ − 1/Σν)/(3(k − 1)),
+/// is χ² on k − 1 under equal variances. The p-value; 0 when a variance is 0.
+pub fn bartlett_p(parts: &[(f64, f64)]) -> f64 {
+    let k = parts.len();
+    if k < 2 {
+        return 1.0;
+    }
+    if parts.iter().any(|p| p.1 <= 0.0) {
+        return 0.0;
+    }
+    let n: f64 = parts.iter().map(|p| p.0).sum();
+    let sp = parts.iter().map(|p| p.0 * p.1).sum::<f64>() / n;
+    let t = n * sp.ln() - parts.iter().map(|p| p.0 * p.1.ln()).sum::<f64>();
+    let c = 1.0 + (parts.iter().map(|p| 1.0 / p.0).sum::<f64>() - 1.0 / n) / (3.0 * (k - 1) as f64);
+    chi2_upper_p((t / c).max(0.0), (k - 1) as f64)
+}
+
+/// The noise of each residual (see the module doc). The simulated scatter of measurement
+/// i is the coefficient of variation pooled over the conditions of the same (test,
+/// response), CV² = Σ (Rⱼ − 1)(sⱼ/mⱼ)² / Σ (Rⱼ − 1), s = CV·|m|, on Σ (Rⱼ − 1) degrees of
+/// freedom, when Bartlett's test does not reject equal CVs at [`HETERO_ALPHA`]; else each
+/// condition's own sample sd on Rᵢ − 1 (a condition without replicates takes the pool of
+/// the others). σ² = u² + s²/R and its effective degrees of freedom
+/// ν = σ⁴ / (u⁴/ν_u + (s²/R)²/ν_s) (Welch–Satterthwaite).
+pub fn sigmas(spec: &Spec, sims: &[Simulated]) -> Vec<Noise> {
     let ms = &spec.measurements;
-    let cv2: Vec<f64> = ms
-        .iter()
-        .map(|m| {
-            let (mut num, mut df) = (0.0, 0.0);
-            for (o, s) in ms.iter().zip(sims) {
-                if o.test == m.test && o.response == m.response && s.replicates > 1 && s.mean != 0.0
-                {
-                    let d = (s.replicates - 1) as f64;
-                    num += d * (s.sd / s.mean).powi(2);
-                    df += d;
-                }
-            }
-            if df > 0.0 {
-                num / df
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let part = |j: usize| -> Option<(f64, f64)> {
+        let s = &sims[j];
+        (s.replicates > 1 && s.mean != 0.0)
+            .then(|| ((s.replicates - 1) as f64, (s.sd / s.mean).powi(2)))
+    };
     measured_u(spec)
         .iter()
-        .zip(ms)
-        .zip(sims.iter().zip(&cv2))
-        .map(|((u, m), (s, cv2))| {
-            let var = u * u + cv2 * s.mean * s.mean / s.replicates.max(1) as f64;
-            if var > 0.0 && var.is_finite() {
-                (var.sqrt(), false)
+        .enumerate()
+        .map(|(i, &(u, df_u))| {
+            let m = &ms[i];
+            let s = &sims[i];
+            let parts: Vec<(f64, f64)> = ms
+                .iter()
+                .enumerate()
+                .filter(|(_, o)| o.test == m.test && o.response == m.response)
+                .filter_map(|(j, _)| part(j))
+                .collect();
+            let df: f64 = parts.iter().map(|p| p.0).sum();
+            let pooled_cv2 = if df > 0.0 {
+                parts.iter().map(|p| p.0 * p.1).sum::<f64>() / df
             } else {
-                ((0.01 * m.value.abs()).max(1e-12), true)
+                0.0
+            };
+            let equal = parts.len() >= 2 && bartlett_p(&parts) >= HETERO_ALPHA;
+            let own_var = s.sd * s.sd;
+            let (scatter, var_s, df_s) = match part(i) {
+                Some(_) if equal => (Scatter::Pooled, pooled_cv2 * s.mean * s.mean, df),
+                Some((d, _)) => (Scatter::Own, own_var, d),
+                None if df > 0.0 && s.mean != 0.0 => {
+                    (Scatter::Pooled, pooled_cv2 * s.mean * s.mean, df)
+                }
+                None if s.replicates > 1 && own_var > 0.0 => {
+                    (Scatter::Own, own_var, (s.replicates - 1) as f64)
+                }
+                None => (Scatter::None, 0.0, f64::INFINITY),
+            };
+            let (scatter, var_s) = if var_s > 0.0 {
+                (scatter, var_s)
+            } else {
+                (Scatter::None, 0.0)
+            };
+            let a = u * u;
+            let b = var_s / s.replicates.max(1) as f64;
+            let var = a + b;
+            let replicates = s.replicates.max(1);
+            if var > 0.0 && var.is_finite() {
+                let den = a * a / df_u + b * b / df_s;
+                let df = if den > 0.0 {
+                    var * var / den
+                } else {
+                    f64::INFINITY
+                };
+                Noise {
+                    sigma: var.sqrt(),
+                    df,
+                    floored: false,
+                    scatter,
+                    replicates,
+                }
+            } else {
+                Noise {
+                    sigma: (0.01 * m.value.abs()).max(1e-12),
+                    df: f64::INFINITY,
+                    floored: true,
+                    scatter: Scatter::None,
+                    replicates,
+                }
             }
         })
         .collect()
+}
+
+/// The normal score with the two-sided tail probability of `t` under Student's t on `df`
+/// (`t` itself when `df` is infinite or the tail underflows).
+pub fn normal_score(t: f64, df: f64) -> f64 {
+    if !df.is_finite() || df > 1e7 || !t.is_finite() {
+        return t;
+    }
+    match crate::stats::dist::t_two_sided_p(t, df) {
+        Some(p) if p > 1e-300 => {
+            let n = statrs::distribution::Normal::standard();
+            let z = -statrs::distribution::ContinuousCDF::inverse_cdf(&n, p / 2.0);
+            if z.is_finite() {
+                z.max(0.0).copysign(t)
+            } else {
+                t
+            }
+        }
+        _ => t,
+    }
 }
 
 /// The comparison of `sims` with the measurements; `fitted` parameters were fitted to them.
@@ -236,25 +414,26 @@ pub fn summarise(
     summarise_with(spec, point, sims, fitted, None)
 }
 
-/// [`summarise`] with the residuals' σ given (one per measurement, with its floored flag)
-/// instead of taken from `sims`: a fit or a diagnosis holds one yardstick throughout.
+/// [`summarise`] with the residuals' noise given (one per measurement) instead of taken
+/// from `sims`: a fit or a diagnosis holds one yardstick throughout.
 pub fn summarise_with(
     spec: &Spec,
     point: &IndexMap<String, f64>,
     sims: &[Simulated],
     fitted: usize,
-    sigma: Option<&[(f64, bool)]>,
+    noise: Option<&[Noise]>,
 ) -> Comparison {
-    let sig = sigma.map_or_else(|| sigmas(spec, sims), <[_]>::to_vec);
+    let sig = noise.map_or_else(|| sigmas(spec, sims), <[_]>::to_vec);
     let u = measured_u(spec);
     let rows: Vec<Row> = spec
         .measurements
         .iter()
         .zip(sims)
         .zip(sig.iter().zip(&u))
-        .map(|((m, s), (&(sigma, floored), &u))| {
+        .map(|((m, s), (n, &(u, _)))| {
             let residual = m.value - s.mean;
-            let z = residual / sigma;
+            let t = residual / n.sigma;
+            let z = normal_score(t, n.df);
             Row {
                 test: m.test.clone(),
                 response: m.response.clone(),
@@ -265,10 +444,13 @@ pub fn summarise_with(
                 simulated_sd: s.sd,
                 replicates: s.replicates,
                 residual,
-                sigma,
+                sigma: n.sigma,
+                scatter: n.scatter,
+                df: n.df.is_finite().then_some(n.df),
+                t,
                 z,
                 pass: z.abs() <= PASS_Z,
-                floored,
+                floored: n.floored,
             }
         })
         .collect();
@@ -284,6 +466,7 @@ pub fn summarise_with(
     } else {
         (rel.iter().sum::<f64>() / rel.len() as f64).sqrt()
     };
+    let plan: Vec<usize> = sig.iter().map(|n| n.replicates).collect();
     Comparison {
         point: point.clone(),
         failures: rows.iter().filter(|r| !r.pass).count(),
@@ -293,12 +476,22 @@ pub fn summarise_with(
         chi2_nu: chi2 / nu as f64,
         p_value: chi2_upper_p(chi2, nu as f64),
         rms_relative,
+        runs: plan_runs(spec, &plan),
     }
 }
 
-/// The σ (and floored flags) a comparison used.
-pub fn sigmas_of(c: &Comparison) -> Vec<(f64, bool)> {
-    c.rows.iter().map(|r| (r.sigma, r.floored)).collect()
+/// The noise (σ, degrees of freedom, replicate plan) a comparison used.
+pub fn noise_of(c: &Comparison) -> Vec<Noise> {
+    c.rows
+        .iter()
+        .map(|r| Noise {
+            sigma: r.sigma,
+            df: r.df.unwrap_or(f64::INFINITY),
+            floored: r.floored,
+            scatter: r.scatter,
+            replicates: r.replicates.max(1),
+        })
+        .collect()
 }
 
 /// Upper tail P(χ²_ν > x) (the regularised upper incomplete gamma Q(ν/2, x/2)).
@@ -312,7 +505,52 @@ pub fn chi2_upper_p(x: f64, nu: f64) -> f64 {
     statrs::function::gamma::gamma_ur(nu / 2.0, x / 2.0).clamp(0.0, 1.0)
 }
 
-/// Run the model at `point` and compare.
+/// The χ² test fails at this level ([`compare`] adds replicates while it does).
+pub const CHI2_ALPHA: f64 = 0.05;
+
+/// The next replicate plan, or `None` when nothing is left to add: the conditions of the
+/// measurements whose |t| exceeds [`PASS_Z`] (they fail, or pass only because their
+/// scatter is estimated from few runs) double their replicates, up to `max`; when none
+/// does but the χ² test fails (p < [`CHI2_ALPHA`]), the one with the largest |z|.
+pub fn extend_plan(spec: &Spec, c: &Comparison, plan: &[usize], max: usize) -> Option<Vec<usize>> {
+    let (_, group_of) = groups(spec);
+    let mut grow: Vec<usize> = c
+        .rows
+        .iter()
+        .enumerate()
+        .filter(|(i, r)| r.t.abs() > PASS_Z && plan[*i] < max)
+        .map(|(i, _)| group_of[i])
+        .collect();
+    if grow.is_empty() && c.p_value < CHI2_ALPHA {
+        if let Some((i, _)) = c
+            .rows
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| plan[*i] < max)
+            .max_by(|a, b| a.1.z.abs().total_cmp(&b.1.z.abs()))
+        {
+            grow.push(group_of[i]);
+        }
+    }
+    if grow.is_empty() {
+        return None;
+    }
+    Some(
+        plan.iter()
+            .zip(&group_of)
+            .map(|(&r, g)| {
+                if grow.contains(g) {
+                    (2 * r).min(max).max(r)
+                } else {
+                    r
+                }
+            })
+            .collect(),
+    )
+}
+
+/// Run the model at `point` and compare, adding replicates where a measurement fails
+/// (up to `sim.max_replicates` per condition, [`extend_plan`]).
 pub fn compare(
     spec: &Spec,
     point: &IndexMap<String, f64>,
@@ -322,8 +560,15 @@ pub fn compare(
     if spec.measurements.is_empty() {
         return Err("the spec has no measurements (`measure TEST.RESPONSE ...`)".into());
     }
-    let sims = simulate(spec, point, sim, "compare")?;
-    Ok(summarise(spec, point, &sims, fitted))
+    let mut plan = vec![sim.replicates.max(1); spec.measurements.len()];
+    loop {
+        let sims = simulate_plan(spec, point, sim, "compare", &plan)?;
+        let c = summarise(spec, point, &sims, fitted);
+        match extend_plan(spec, &c, &plan, sim.max_replicates.max(sim.replicates)) {
+            Some(next) => plan = next,
+            None => return Ok(c),
+        }
+    }
 }
 
 #[cfg(test)]

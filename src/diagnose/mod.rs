@@ -8,6 +8,7 @@
 pub mod catalogue;
 pub mod compare;
 pub mod history;
+pub mod identify;
 pub mod plot;
 pub mod recalibrate;
 pub mod surface;
@@ -16,6 +17,7 @@ pub mod trend;
 use crate::run::builtin::Meshes;
 use crate::run::execute::Event;
 use crate::run::store::Store;
+use std::sync::atomic::AtomicUsize;
 
 /// Where and how the simulations of a comparison run.
 pub struct Sim<'a> {
@@ -27,23 +29,36 @@ pub struct Sim<'a> {
     /// Replicate seeds per measured condition (`plan::run_seed(study seed, r)`, r < R): the
     /// same seeds at every parameter point (common random numbers).
     pub replicates: usize,
+    /// [`compare::compare`] adds replicates at failing conditions up to this many.
+    pub max_replicates: usize,
     pub progress: &'a (dyn Fn(Event) + Sync),
+    /// Simulations computed (not found in the store) so far.
+    pub computed: AtomicUsize,
 }
 
 use crate::check::{Spec, Val};
 use compare::Comparison;
+use identify::{Flat, Recommendation};
 use indexmap::IndexMap;
-use recalibrate::Refit;
+use recalibrate::{Lm, Refit, Search};
 use serde::Serialize;
 use trend::Trend;
 
-/// Where in its range (coded 0 … 1) a candidate's new parameter is tried before its refit.
+/// Where in its range (coded 0 … 1) a candidate's new parameter or knob is tried before
+/// its refit.
 pub const SCAN: [f64; 3] = [0.2, 0.5, 0.8];
 
-/// The model form is wrong when the re-calibrated misfit fails the χ² test at this level…
+/// The re-calibrated misfit is significant below this χ² p-value when a candidate removes
+/// it…
+pub const MISFIT_P: f64 = 0.05;
+/// …and, with no candidate removing it, below this one and above this χ²/ν.
 pub const MODEL_FORM_P: f64 = 0.01;
-/// …and is this many times the noise (χ²/ν).
 pub const MODEL_FORM_CHI2_NU: f64 = 1.5;
+
+/// Two fitted models explain the data equally well when their χ² differ by less than
+/// this: the 95 % point of χ² on one degree of freedom (a likelihood-ratio test that
+/// could not prefer either).
+pub const SAME_CHI2: f64 = 3.841;
 
 #[derive(Clone, Debug, Serialize)]
 pub struct ModelForm {
@@ -70,10 +85,17 @@ pub struct Candidate {
     pub misfit_after: f64,
     pub chi2_nu_after: f64,
     pub nu_after: usize,
+    pub p_value_after: f64,
+    /// The misfit is significant before and not after, and the fall exceeds [`SAME_CHI2`].
+    pub removes_misfit: bool,
     /// The point of the refit (SI), the candidate's parameter included.
     pub point: IndexMap<String, f64>,
+    /// The fitted size of a shape or size effect (aspect ratio, size spread), when it has one.
+    pub knob: Option<(String, f64)>,
     pub explanation: String,
     pub spec_lines: Vec<String>,
+    #[serde(skip)]
+    pub spec: Option<Spec>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -88,8 +110,21 @@ pub struct Diagnosis {
     /// Best first.
     pub candidates: Vec<Candidate>,
     pub skipped: Vec<catalogue::Skipped>,
+    /// One sentence: what the numbers say.
+    pub verdict: String,
+    /// Effects whose refits explain the data equally well (within [`SAME_CHI2`] of the
+    /// best), when there are two or more.
+    pub indistinguishable: Vec<String>,
+    /// Re-calibrated parameters the measurements leave loose.
+    pub flat: Vec<Flat>,
+    /// The measurement that would tell the indistinguishable effects (or the ends of a
+    /// flat direction) apart.
+    pub recommendation: Option<Recommendation>,
     /// Parameter points simulated in all (each R runs per measured condition).
     pub evaluations: usize,
+    /// Simulations asked for (store hits included) and computed.
+    pub runs: usize,
+    pub simulations: usize,
 }
 
 /// Conditions used as a feed's size scale: particle-size variables.
@@ -134,7 +169,8 @@ fn readings(spec: &Spec, trends: &[Trend]) -> Vec<String> {
 }
 
 /// The whole diagnosis at `point`: comparison, trends, re-calibration of the free
-/// parameters, and every applicable catalogue effect probed with a refit.
+/// parameters, every applicable catalogue effect probed with a refit, the verdict, and
+/// what to measure when the data cannot tell the explanations apart.
 pub fn diagnose(
     spec: &Spec,
     point: &IndexMap<String, f64>,
@@ -144,21 +180,67 @@ pub fn diagnose(
     let comparison = compare::compare(spec, point, sim, 0)?;
     let trends = trend::trends(&comparison);
     let free = crate::plan::free_parameters(spec);
-    // One yardstick for every misfit of the diagnosis: the σ of the compared model (a
-    // candidate that only makes the simulations noisier must not look better).
-    let sigma = compare::sigmas_of(&comparison);
+    // One yardstick for every misfit of the diagnosis: the noise (σ, degrees of freedom,
+    // replicates) of the compared model; a candidate that only makes the simulations
+    // noisier must not look better.
+    let noise = compare::noise_of(&comparison);
+    let mut runs = comparison.runs;
+    let global = Lm {
+        iterations,
+        scan: true,
+    };
     let re: Refit = recalibrate::refit(
         spec,
         point,
         &free,
         sim,
-        iterations,
+        &global,
         "recalibrate",
-        Some(&sigma),
+        Some(&noise),
     )?;
+    let per_point = compare::plan_runs(
+        spec,
+        &noise.iter().map(|n| n.replicates).collect::<Vec<_>>(),
+    );
     let mut evaluations = 1 + re.evaluations;
     let b = &re.best;
-    let model_form_error = b.p_value < MODEL_FORM_P && b.chi2_nu > MODEL_FORM_CHI2_NU;
+    let reads = readings(spec, &trends);
+    let size_trend = trends
+        .iter()
+        .any(|t| t.significant && t.slope < 0.0 && size_conditions(spec).contains(&t.condition));
+    let (applied, skipped) = catalogue::candidates(spec);
+    let local = Lm {
+        iterations,
+        scan: false,
+    };
+    let mut candidates = Vec::new();
+    for a in applied {
+        let label = format!("probe {}", a.effect);
+        let (c, evals) = probe(spec, &a, b, &free, sim, &local, &label, &noise, size_trend);
+        evaluations += evals;
+        candidates.push(c);
+    }
+    candidates.sort_by(|x, y| x.misfit_after.total_cmp(&y.misfit_after));
+    let significant = b.p_value < MISFIT_P;
+    let removing: Vec<&Candidate> = candidates.iter().filter(|c| c.removes_misfit).collect();
+    let large = b.p_value < MODEL_FORM_P && b.chi2_nu > MODEL_FORM_CHI2_NU;
+    let model_form_error = (significant && !removing.is_empty()) || large;
+    let best = candidates.first();
+    let indistinguishable: Vec<String> = match best {
+        Some(top) if model_form_error => candidates
+            .iter()
+            .filter(|c| {
+                c.misfit_after - top.misfit_after < SAME_CHI2 && c.misfit_after < b.chi2 - SAME_CHI2
+            })
+            .map(|c| c.effect.clone())
+            .collect(),
+        _ => Vec::new(),
+    };
+    let indistinguishable = if indistinguishable.len() >= 2 {
+        indistinguishable
+    } else {
+        Vec::new()
+    };
     let evidence = format!(
         "re-fitting {} against all {} measurements leaves χ² = {:.2} on ν = {} (χ²/ν = {:.2}, P(χ² ≥ this | the model is right) = {:.2e}); {}",
         if free.is_empty() { "no parameter (none free)".to_string() } else { free.join(", ") },
@@ -167,12 +249,38 @@ pub fn diagnose(
         b.nu,
         b.chi2_nu,
         b.p_value,
-        if model_form_error {
-            format!("the misfit stays well above the noise (p < {MODEL_FORM_P}, χ²/ν > {MODEL_FORM_CHI2_NU}): the model form is wrong, not only its parameters")
-        } else {
+        if !significant {
             "the measurements are explained within their noise by re-fitted parameters".to_string()
+        } else if model_form_error {
+            format!("the misfit is significant (p < {MISFIT_P}{}): the model form is wrong, not only its parameters",
+                if removing.is_empty() { format!(", χ²/ν > {MODEL_FORM_CHI2_NU}") } else { ", and a catalogue effect removes it".into() })
+        } else {
+            format!("the misfit is marginal (p < {MISFIT_P}, but not below {MODEL_FORM_P} with χ²/ν > {MODEL_FORM_CHI2_NU}) and no catalogue effect removes it: no model-form error is claimed")
         }
     );
+    let verdict = if !model_form_error {
+        if significant {
+            "no model-form error shown: the misfit left after re-fitting is marginal and no catalogue effect removes it".to_string()
+        } else {
+            format!(
+                "no model-form error: re-fitted {} explain the measurements within their noise",
+                if free.is_empty() {
+                    "parameters (none free)".to_string()
+                } else {
+                    free.join(", ")
+                }
+            )
+        }
+    } else if removing.is_empty() {
+        "model-form error, and no catalogue effect explains the misfit: the missing physics is outside the catalogue (or the measurements have an error the noise model does not know)".to_string()
+    } else if indistinguishable.len() >= 2 {
+        format!("model-form error; the data cannot tell apart {} (their refits lie within Δχ² < {SAME_CHI2} of each other)", indistinguishable.join(", "))
+    } else {
+        format!(
+            "model-form error; {} explains it (χ² {:.2} → {:.2})",
+            removing[0].effect, b.chi2, removing[0].misfit_after
+        )
+    };
     let model_form = ModelForm {
         model_form_error,
         refitted: free.clone(),
@@ -184,107 +292,39 @@ pub fn diagnose(
         point: b.point.clone(),
         evidence,
     };
-    let reads = readings(spec, &trends);
-    let size_trend = trends
-        .iter()
-        .any(|t| t.significant && t.slope < 0.0 && size_conditions(spec).contains(&t.condition));
-    let (applied, skipped) = catalogue::candidates(spec);
-    let mut candidates = Vec::new();
-    for a in applied {
-        let mut start = b.point.clone();
-        let mut cfree = free.clone();
-        let label = format!("probe {}", a.effect);
-        if let Some((name, v)) = &a.new_parameter {
-            // The effect's size is unknown and its response may be far from linear: scan
-            // its range before the local refit, and start from the best scanned value.
-            start.insert(name.clone(), *v);
-            let p = &a.spec.parameters[name];
-            let mut best = (f64::INFINITY, *v);
-            for u in SCAN {
-                let x = p.low + u * (p.high - p.low);
-                let mut q = start.clone();
-                q.insert(name.clone(), x);
-                evaluations += 1;
-                if let Ok(sims) = compare::simulate(&a.spec, &q, sim, &label) {
-                    let chi2 = compare::summarise_with(&a.spec, &q, &sims, 0, Some(&sigma)).chi2;
-                    if chi2 < best.0 {
-                        best = (chi2, x);
-                    }
-                }
-            }
-            if best.0 < b.chi2 {
-                start.insert(name.clone(), best.1);
-            }
-            cfree.push(name.clone());
-        }
-        let fit = match recalibrate::refit(
-            &a.spec,
-            &start,
-            &cfree,
-            sim,
-            iterations,
-            &label,
-            Some(&sigma),
-        ) {
-            Ok(f) => f,
-            Err(e) => {
-                candidates.push(Candidate {
-                    effect: a.effect.into(),
-                    parameter: a.parameter.clone(),
-                    misfit_before: b.chi2,
-                    misfit_after: b.chi2,
-                    chi2_nu_after: b.chi2_nu,
-                    nu_after: b.nu,
-                    point: start,
-                    explanation: format!("{}; the probe failed: {e}", a.physics),
-                    spec_lines: a.spec_lines,
-                });
-                continue;
-            }
-        };
-        evaluations += fit.evaluations;
-        let after = &fit.best;
-        let removed = if b.chi2 > 0.0 {
-            1.0 - after.chi2 / b.chi2
-        } else {
-            0.0
-        };
-        let value = a.new_parameter.as_ref().map_or(String::new(), |(n, _)| {
-            let p = &a.spec.parameters[n];
-            let (unit, f) = crate::plan::parameter_unit(&a.spec, n);
-            format!(
-                " at {n} = {:.4} {unit} (range {} .. {})",
-                after.point[n] / f,
-                p.low / f,
-                p.high / f
-            )
-        });
-        let mut explanation = format!(
-            "{}. Added{value} with {} re-fitted, χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed; χ²/ν = {:.2} on ν = {})",
-            a.physics,
-            if free.is_empty() { "nothing else".to_string() } else { free.join(", ") },
-            b.chi2,
-            after.chi2,
-            100.0 * removed,
-            after.chi2_nu,
-            after.nu
-        );
-        if a.size_dependent && size_trend {
-            explanation.push_str("; it matches the residual trend with particle size");
-        }
-        candidates.push(Candidate {
-            effect: a.effect.into(),
-            parameter: a.parameter.clone(),
-            misfit_before: b.chi2,
-            misfit_after: after.chi2,
-            chi2_nu_after: after.chi2_nu,
-            nu_after: after.nu,
-            point: after.point.clone(),
-            explanation,
-            spec_lines: a.spec_lines,
-        });
+    let flat = identify::flat_directions(spec, &free, &re);
+    let recommendation = if indistinguishable.len() >= 2 {
+        let models: Vec<identify::Model> = candidates
+            .iter()
+            .filter(|c| indistinguishable.contains(&c.effect))
+            .filter_map(|c| {
+                c.spec.as_ref().map(|s| identify::Model {
+                    label: c.effect.clone(),
+                    spec: s.clone(),
+                    point: c.point.clone(),
+                })
+            })
+            .collect();
+        identify::recommend(spec, &models, sim, &noise)?
+    } else if let Some(f) = flat.first() {
+        let models: Vec<identify::Model> = f
+            .ends
+            .iter()
+            .map(|(label, p)| identify::Model {
+                label: label.clone(),
+                spec: spec.clone(),
+                point: p.clone(),
+            })
+            .collect();
+        identify::recommend(spec, &models, sim, &noise)?
+    } else {
+        None
+    };
+    if let Some(r) = &recommendation {
+        evaluations += r.models;
+        runs += r.runs;
     }
-    candidates.sort_by(|x, y| x.misfit_after.total_cmp(&y.misfit_after));
+    runs += (evaluations - 1) * per_point;
     Ok(Diagnosis {
         failures: comparison
             .rows
@@ -299,6 +339,229 @@ pub fn diagnose(
         recalibrated: re.best.clone(),
         candidates,
         skipped,
+        verdict,
+        indistinguishable,
+        flat,
+        recommendation,
         evaluations,
+        runs,
+        simulations: sim.computed.load(std::sync::atomic::Ordering::Relaxed),
     })
+}
+
+/// `x` in the unit of parameter `name`'s range, with the unit.
+pub fn in_unit(spec: &Spec, name: &str, x: f64) -> String {
+    let (unit, f) = crate::plan::parameter_unit(spec, name);
+    if unit.is_empty() {
+        format!("{:.4}", x / f)
+    } else {
+        format!("{:.4} {unit}", x / f)
+    }
+}
+
+/// One candidate: its size scanned (a new parameter, or a knob the spec is rebuilt for),
+/// then the existing free parameters and the new one re-fitted from the best scanned
+/// point. Returns the candidate and the parameter points simulated.
+#[allow(clippy::too_many_arguments)]
+fn probe(
+    spec: &Spec,
+    a: &catalogue::Applied,
+    b: &Comparison,
+    free: &[String],
+    sim: &Sim,
+    search: &dyn Search,
+    label: &str,
+    noise: &[compare::Noise],
+    size_trend: bool,
+) -> (Candidate, usize) {
+    let mut evaluations = 0;
+    let mut start = b.point.clone();
+    let mut cfree = free.to_vec();
+    let mut cspec = a.spec.clone();
+    let mut lines = a.spec_lines.clone();
+    let mut knob = None;
+    let chi2_at = |s: &Spec, q: &IndexMap<String, f64>| -> Option<f64> {
+        let plan: Vec<usize> = noise.iter().map(|n| n.replicates).collect();
+        compare::simulate_plan(s, q, sim, label, &plan)
+            .ok()
+            .map(|sims| compare::summarise_with(s, q, &sims, 0, Some(noise)).chi2)
+    };
+    if let Some((name, v)) = &a.new_parameter {
+        // The effect's size is unknown and its response may be far from linear: scan
+        // its range before the local refit, and start from the best scanned value.
+        start.insert(name.clone(), *v);
+        let p = &a.spec.parameters[name];
+        let mut best = (f64::INFINITY, *v);
+        for u in SCAN {
+            let x = p.low + u * (p.high - p.low);
+            let mut q = start.clone();
+            q.insert(name.clone(), x);
+            evaluations += 1;
+            if let Some(chi2) = chi2_at(&a.spec, &q) {
+                if chi2 < best.0 {
+                    best = (chi2, x);
+                }
+            }
+        }
+        if best.0 < b.chi2 {
+            start.insert(name.clone(), best.1);
+        }
+        cfree.push(name.clone());
+    }
+    if let Some(k) = &a.knob {
+        // Scan the knob (the spec rebuilt at each value), then one parabolic step
+        // through the three best values.
+        let mut tried: Vec<(f64, f64, Spec, Vec<String>)> = Vec::new();
+        let at = |x: f64, tried: &mut Vec<(f64, f64, Spec, Vec<String>)>, evals: &mut usize| {
+            if let Ok((s, l)) = (k.build)(spec, x) {
+                *evals += 1;
+                let chi2 = chi2_at(&s, &start).unwrap_or(f64::INFINITY);
+                tried.push((x, chi2, s, l));
+            }
+        };
+        for u in SCAN {
+            at(k.low + u * (k.high - k.low), &mut tried, &mut evaluations);
+        }
+        if tried.len() == 3 {
+            if let Some(x) = parabola_min(
+                [tried[0].0, tried[1].0, tried[2].0],
+                [tried[0].1, tried[1].1, tried[2].1],
+            ) {
+                let x = x.clamp(k.low, k.high);
+                if tried
+                    .iter()
+                    .all(|t| (t.0 - x).abs() > 0.02 * (k.high - k.low))
+                {
+                    at(x, &mut tried, &mut evaluations);
+                }
+            }
+        }
+        if let Some(t) = tried.into_iter().min_by(|x, y| x.1.total_cmp(&y.1)) {
+            knob = Some((k.name.to_string(), t.0));
+            cspec = t.2;
+            lines = t.3;
+        }
+    }
+    let failed = |e: String, start: IndexMap<String, f64>| Candidate {
+        effect: a.effect.into(),
+        parameter: a.parameter.clone(),
+        misfit_before: b.chi2,
+        misfit_after: b.chi2,
+        chi2_nu_after: b.chi2_nu,
+        nu_after: b.nu,
+        p_value_after: b.p_value,
+        removes_misfit: false,
+        point: start,
+        knob: None,
+        explanation: format!("{}; the probe failed: {e}", a.physics),
+        spec_lines: a.spec_lines.clone(),
+        spec: None,
+    };
+    let fit = match recalibrate::refit(&cspec, &start, &cfree, sim, search, label, Some(noise)) {
+        Ok(f) => f,
+        Err(e) => return (failed(e, start), evaluations),
+    };
+    evaluations += fit.evaluations;
+    let after = &fit.best;
+    // the knob is fitted too: one more parameter against the data
+    let (nu_after, p_after) = if knob.is_some() {
+        let nu = after.nu.saturating_sub(1).max(1);
+        (nu, compare::chi2_upper_p(after.chi2, nu as f64))
+    } else {
+        (after.nu, after.p_value)
+    };
+    let removes_misfit =
+        b.p_value < MISFIT_P && p_after >= MISFIT_P && b.chi2 - after.chi2 > SAME_CHI2;
+    let value = match (&a.new_parameter, &knob) {
+        (Some((n, _)), _) => {
+            let p = &cspec.parameters[n];
+            format!(
+                " at {n} = {} (range {} .. {})",
+                in_unit(&cspec, n, after.point[n]),
+                in_unit(&cspec, n, p.low),
+                in_unit(&cspec, n, p.high)
+            )
+        }
+        (None, Some((name, x))) => {
+            let k = a.knob.as_ref();
+            format!(
+                " at {name} {x:.3} (fitted over {} .. {})",
+                k.map_or(0.0, |k| k.low),
+                k.map_or(0.0, |k| k.high)
+            )
+        }
+        _ => String::new(),
+    };
+    let change = if after.chi2 < b.chi2 - SAME_CHI2 {
+        format!(
+            "χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed",
+            b.chi2,
+            after.chi2,
+            100.0 * (1.0 - after.chi2 / b.chi2.max(1e-300))
+        )
+    } else {
+        format!(
+            "χ² {:.2} → {:.2}: no significant change (less than {SAME_CHI2}), so the data give no evidence for this effect at any size tried — not that it is absent (",
+            b.chi2, after.chi2
+        )
+    };
+    let mut explanation =
+        format!(
+        "{}. Added{value} with {} re-fitted, {change}; χ²/ν = {:.2} on ν = {nu_after}, p = {:.2e})",
+        a.physics,
+        if free.is_empty() { "nothing else".to_string() } else { free.join(", ") },
+        after.chi2 / nu_after as f64,
+        p_after
+    );
+    if a.size_dependent && size_trend {
+        explanation.push_str("; it matches the residual trend with particle size");
+    }
+    (
+        Candidate {
+            effect: a.effect.into(),
+            parameter: a.parameter.clone(),
+            misfit_before: b.chi2,
+            misfit_after: after.chi2,
+            chi2_nu_after: after.chi2 / nu_after as f64,
+            nu_after,
+            p_value_after: p_after,
+            removes_misfit,
+            point: after.point.clone(),
+            knob,
+            explanation,
+            spec_lines: lines,
+            spec: Some(cspec),
+        },
+        evaluations,
+    )
+}
+
+/// The minimum of the parabola through three points, when it opens upwards.
+fn parabola_min(x: [f64; 3], y: [f64; 3]) -> Option<f64> {
+    if !y.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let d = (x[0] - x[1]) * (x[0] - x[2]) * (x[1] - x[2]);
+    if d == 0.0 {
+        return None;
+    }
+    let a = (x[2] * (y[1] - y[0]) + x[1] * (y[0] - y[2]) + x[0] * (y[2] - y[1])) / d;
+    let b =
+        (x[2] * x[2] * (y[0] - y[1]) + x[1] * x[1] * (y[2] - y[0]) + x[0] * x[0] * (y[1] - y[2]))
+            / d;
+    (a > 0.0).then(|| -b / (2.0 * a))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parabola_through_a_square() {
+        // y = (x − 0.3)² + 1 through x = 0, 0.5, 1: minimum at 0.3 (exact for a parabola)
+        let f = |x: f64| (x - 0.3) * (x - 0.3) + 1.0;
+        let m = parabola_min([0.0, 0.5, 1.0], [f(0.0), f(0.5), f(1.0)]).unwrap();
+        assert!((m - 0.3).abs() < 1e-12, "{m}");
+        assert!(parabola_min([0.0, 0.5, 1.0], [0.0, 1.0, 0.0]).is_none());
+    }
 }

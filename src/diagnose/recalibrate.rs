@@ -1,13 +1,16 @@
-//! Re-calibration of free parameters against all measurements together: bounded
-//! Levenberg–Marquardt on the standardised residuals, in coded units (0 … 1 over each
-//! parameter's range). Sensitivities are forward finite differences (backward at the upper
-//! bound) of simulations through the store, with the same replicate seeds at every point
-//! (common random numbers), so the differences are not swamped by seed noise. The
-//! residual σ are given (a diagnosis holds those of the compared model) or those of the
-//! starting point, and held through the fit and in its final comparison: one fixed
-//! objective, so the fitted misfit never exceeds the starting one.
+//! Re-calibration of free parameters against all measurements together, in coded units
+//! (0 … 1 over each parameter's range). The objective is Σ z² with the residual noise
+//! held fixed (given: a diagnosis holds that of the compared model; else that of the
+//! starting point) and the same replicate seeds at every point (common random numbers),
+//! so the differences between points are not swamped by seed noise, and the fitted misfit
+//! never exceeds the starting one: the best point evaluated wins, whatever the search.
+//!
+//! The search is a [`Search`]: today [`Lm`], a coarse scan of the box (so a start far
+//! from the optimum, or beside a local minimum, is not the end) followed by bounded
+//! Levenberg–Marquardt with forward finite differences, until the misfit stops falling.
+//! Anything that proposes coded points and reads back z can take its place.
 
-use super::compare::{self, Comparison, Simulated};
+use super::compare::{self, Comparison, Noise, Simulated};
 use super::Sim;
 use crate::check::Spec;
 use indexmap::IndexMap;
@@ -15,6 +18,9 @@ use serde::Serialize;
 
 /// Finite-difference step, coded units.
 pub const FD_STEP: f64 = 0.15;
+
+/// An iteration that removes less than this much χ² ends the search.
+pub const MIN_GAIN: f64 = 0.05;
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Refit {
@@ -26,42 +32,184 @@ pub struct Refit {
     pub iterations: usize,
     /// Parameter points simulated (each R runs per measured condition).
     pub evaluations: usize,
+    /// Every point the search asked about: coded point and χ².
+    #[serde(skip)]
+    pub evaluated: Vec<(Vec<f64>, f64)>,
 }
 
-struct Objective<'a> {
+/// What a search sees: z (one per measurement) at a coded point, through the store.
+pub trait Objective {
+    fn dims(&self) -> usize;
+    fn z(&mut self, u: &[f64]) -> Result<Vec<f64>, String>;
+}
+
+/// A way to minimise Σ z² over the coded box [0, 1]^p from a start; returns the
+/// iterations it made. The caller keeps the best point the objective was asked about.
+pub trait Search {
+    fn minimise(&self, f: &mut dyn Objective, start: &[f64]) -> Result<usize, String>;
+}
+
+/// Coarse scan, then bounded Levenberg–Marquardt: at most `iterations` Jacobians (forward
+/// finite differences of [`FD_STEP`], backward at the upper bound); a step is accepted
+/// only when χ² falls; λ ×4 on a rejected step, ÷3 on an accepted one, three tries per
+/// iteration; it stops when an iteration gains less than [`MIN_GAIN`].
+pub struct Lm {
+    pub iterations: usize,
+    /// Scan the box before the local search ([`scan_points`]).
+    pub scan: bool,
+}
+
+/// The scan of a p-dimensional box: with p ≤ 2 a grid at 0.15, 0.5, 0.85 (3 or 9 points);
+/// beyond that the centre and the 2p axial points at 0.15 and 0.85.
+pub fn scan_points(p: usize) -> Vec<Vec<f64>> {
+    const L: [f64; 3] = [0.15, 0.5, 0.85];
+    match p {
+        0 => Vec::new(),
+        1 => L.iter().map(|&a| vec![a]).collect(),
+        2 => L
+            .iter()
+            .flat_map(|&a| L.iter().map(move |&b| vec![a, b]))
+            .collect(),
+        _ => {
+            let mut out = vec![vec![0.5; p]];
+            for j in 0..p {
+                for a in [L[0], L[2]] {
+                    let mut v = vec![0.5; p];
+                    v[j] = a;
+                    out.push(v);
+                }
+            }
+            out
+        }
+    }
+}
+
+impl Search for Lm {
+    fn minimise(&self, f: &mut dyn Objective, start: &[f64]) -> Result<usize, String> {
+        let p = f.dims();
+        let mut u = start.to_vec();
+        let mut z = f.z(&u)?;
+        if p == 0 {
+            return Ok(0);
+        }
+        if self.scan {
+            for v in scan_points(p) {
+                let zv = f.z(&v)?;
+                if ss(&zv) < ss(&z) {
+                    u = v;
+                    z = zv;
+                }
+            }
+        }
+        let mut lambda = 1e-2;
+        let mut done = 0;
+        while done < self.iterations {
+            done += 1;
+            let mut jac: Vec<Vec<f64>> = Vec::with_capacity(p);
+            for j in 0..p {
+                let h = if u[j] + FD_STEP <= 1.0 {
+                    FD_STEP
+                } else {
+                    -FD_STEP
+                };
+                let mut v = u.clone();
+                v[j] += h;
+                let zj = f.z(&v)?;
+                jac.push(zj.iter().zip(&z).map(|(a, b)| (a - b) / h).collect());
+            }
+            let before = ss(&z);
+            let mut improved = false;
+            for _ in 0..3 {
+                let Some(delta) = lm_step(&jac, &z, lambda) else {
+                    break;
+                };
+                let v: Vec<f64> = u
+                    .iter()
+                    .zip(&delta)
+                    .map(|(a, d)| (a + d).clamp(0.0, 1.0))
+                    .collect();
+                if v.iter().zip(&u).all(|(a, b)| (a - b).abs() < 1e-4) {
+                    break;
+                }
+                let zv = f.z(&v)?;
+                if ss(&zv) < ss(&z) {
+                    u = v;
+                    z = zv;
+                    lambda = (lambda / 3.0).max(1e-6);
+                    improved = true;
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if !improved || before - ss(&z) < MIN_GAIN {
+                break;
+            }
+        }
+        Ok(done)
+    }
+}
+
+/// The objective of a refit: simulations through the store at the held noise, and the
+/// best point asked about.
+struct Fit<'a> {
     spec: &'a Spec,
     sim: &'a Sim<'a>,
     free: &'a [String],
     base: IndexMap<String, f64>,
-    sigma: Vec<(f64, bool)>,
+    noise: Vec<Noise>,
+    plan: Vec<usize>,
     evaluations: usize,
     label: &'a str,
+    best: Option<(f64, Vec<f64>, Vec<Simulated>)>,
+    evaluated: Vec<(Vec<f64>, f64)>,
 }
 
-impl Objective<'_> {
+impl Fit<'_> {
     fn point(&self, u: &[f64]) -> IndexMap<String, f64> {
-        let mut p = self.base.clone();
-        for (name, c) in self.free.iter().zip(u) {
-            let par = &self.spec.parameters[name];
-            p.insert(
-                name.clone(),
-                par.low + c.clamp(0.0, 1.0) * (par.high - par.low),
-            );
-        }
-        p
+        coded_point(self.spec, &self.base, self.free, u)
     }
-    fn eval(&mut self, u: &[f64]) -> Result<(Vec<f64>, Vec<Simulated>), String> {
+}
+
+/// `base` with the `free` parameters at coded `u` (clamped to the box).
+pub fn coded_point(
+    spec: &Spec,
+    base: &IndexMap<String, f64>,
+    free: &[String],
+    u: &[f64],
+) -> IndexMap<String, f64> {
+    let mut p = base.clone();
+    for (name, c) in free.iter().zip(u) {
+        let par = &spec.parameters[name];
+        p.insert(
+            name.clone(),
+            par.low + c.clamp(0.0, 1.0) * (par.high - par.low),
+        );
+    }
+    p
+}
+
+impl Objective for Fit<'_> {
+    fn dims(&self) -> usize {
+        self.free.len()
+    }
+    fn z(&mut self, u: &[f64]) -> Result<Vec<f64>, String> {
         self.evaluations += 1;
-        let sims = compare::simulate(self.spec, &self.point(u), self.sim, self.label)?;
-        let z = self
+        let sims =
+            compare::simulate_plan(self.spec, &self.point(u), self.sim, self.label, &self.plan)?;
+        let z: Vec<f64> = self
             .spec
             .measurements
             .iter()
             .zip(&sims)
-            .zip(&self.sigma)
-            .map(|((m, s), sg)| (m.value - s.mean) / sg.0)
+            .zip(&self.noise)
+            .map(|((m, s), n)| compare::normal_score((m.value - s.mean) / n.sigma, n.df))
             .collect();
-        Ok((z, sims))
+        let chi2 = ss(&z);
+        self.evaluated.push((u.to_vec(), chi2));
+        if self.best.as_ref().is_none_or(|b| chi2 < b.0) {
+            self.best = Some((chi2, u.to_vec(), sims));
+        }
+        Ok(z)
     }
 }
 
@@ -69,17 +217,17 @@ fn ss(z: &[f64]) -> f64 {
     z.iter().map(|v| v * v).sum()
 }
 
-/// Fit `free` (parameters of `spec`, each with a range) starting from `start`, at most
-/// `iterations` Jacobian evaluations, with the residual σ given or those of `start`. With
-/// no free parameter it is the comparison at `start`.
+/// Fit `free` (parameters of `spec`, each with a range) starting from `start` with
+/// `search`, the residual noise given or that of `start` (its replicate plan included).
+/// With no free parameter it is the comparison at `start`.
 pub fn refit(
     spec: &Spec,
     start: &IndexMap<String, f64>,
     free: &[String],
     sim: &Sim,
-    iterations: usize,
+    search: &dyn Search,
     label: &str,
-    sigma: Option<&[(f64, bool)]>,
+    noise: Option<&[Noise]>,
 ) -> Result<Refit, String> {
     for f in free {
         let p = spec
@@ -90,91 +238,50 @@ pub fn refit(
             return Err(format!("parameter `{f}` has an empty range"));
         }
     }
-    let sims0 = compare::simulate(spec, start, sim, label)?;
-    let sigma: Vec<(f64, bool)> = match sigma {
+    let noise: Vec<Noise> = match noise {
         Some(s) if s.len() == spec.measurements.len() => s.to_vec(),
-        Some(_) => return Err("one σ per measurement expected".into()),
-        None => compare::sigmas(spec, &sims0),
+        Some(_) => return Err("one noise per measurement expected".into()),
+        None => {
+            let sims0 = compare::simulate(spec, start, sim, label)?;
+            compare::sigmas(spec, &sims0)
+        }
     };
-    let first = compare::summarise_with(spec, start, &sims0, 0, Some(&sigma));
-    let mut obj = Objective {
+    let plan: Vec<usize> = noise.iter().map(|n| n.replicates).collect();
+    let mut fit = Fit {
         spec,
         sim,
         free,
         base: start.clone(),
-        sigma,
-        evaluations: 1,
+        plan,
+        noise,
+        evaluations: 0,
         label,
+        best: None,
+        evaluated: Vec::new(),
     };
-    let mut u: Vec<f64> = free
+    let u0: Vec<f64> = free
         .iter()
         .map(|f| {
             let p = &spec.parameters[f];
             ((start[f] - p.low) / (p.high - p.low)).clamp(0.0, 1.0)
         })
         .collect();
-    let mut z: Vec<f64> = spec
-        .measurements
-        .iter()
-        .zip(&sims0)
-        .zip(&obj.sigma)
-        .map(|((m, s), sg)| (m.value - s.mean) / sg.0)
-        .collect();
-    let mut sims = sims0;
-    let mut lambda = 1e-2;
-    let mut done = 0;
-    let p = free.len();
-    while done < iterations && p > 0 {
-        done += 1;
-        // Jacobian columns dz/du_j
-        let mut jac: Vec<Vec<f64>> = Vec::with_capacity(p);
-        for j in 0..p {
-            let h = if u[j] + FD_STEP <= 1.0 {
-                FD_STEP
-            } else {
-                -FD_STEP
-            };
-            let mut v = u.clone();
-            v[j] += h;
-            let (zj, _) = obj.eval(&v)?;
-            jac.push(zj.iter().zip(&z).map(|(a, b)| (a - b) / h).collect());
-        }
-        let mut improved = false;
-        for _ in 0..3 {
-            let Some(delta) = lm_step(&jac, &z, lambda) else {
-                break;
-            };
-            let v: Vec<f64> = u
-                .iter()
-                .zip(&delta)
-                .map(|(a, d)| (a + d).clamp(0.0, 1.0))
-                .collect();
-            if v.iter().zip(&u).all(|(a, b)| (a - b).abs() < 1e-4) {
-                break;
-            }
-            let (zv, sv) = obj.eval(&v)?;
-            if ss(&zv) < ss(&z) {
-                u = v;
-                z = zv;
-                sims = sv;
-                lambda = (lambda / 3.0).max(1e-6);
-                improved = true;
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    let best_point = obj.point(&u);
-    let best = compare::summarise_with(spec, &best_point, &sims, p, Some(&obj.sigma));
+    let sims0 = compare::simulate_plan(spec, start, sim, label, &fit.plan)?;
+    let first = compare::summarise_with(spec, start, &sims0, 0, Some(&fit.noise));
+    let iterations = search.minimise(&mut fit, &u0)?;
+    let (u, sims) = match fit.best.take() {
+        Some((_, u, s)) => (u, s),
+        None => (u0, sims0),
+    };
+    let best_point = fit.point(&u);
+    let best = compare::summarise_with(spec, &best_point, &sims, free.len(), Some(&fit.noise));
     Ok(Refit {
         free: free.to_vec(),
         start: first,
         best,
-        iterations: done,
-        evaluations: obj.evaluations,
+        iterations,
+        evaluations: fit.evaluations.max(1),
+        evaluated: fit.evaluated,
     })
 }
 
