@@ -149,11 +149,13 @@ fn apply(text: &str, lines: &[String]) -> String {
 
 /// Thresholds: compare flags the failure (χ²/ν > 5, at least two measurements outside
 /// |z| ≤ 2); diagnose finds a model-form error (re-calibrated χ²/ν > 5) and ranks JKR
-/// cohesion first, its probe (two
-/// LM iterations) removing at least 60 % of the re-calibrated misfit; the spec with the
-/// suggested lines, re-calibrated (four iterations from the probe's point),
+/// cohesion first, its refit removing at least 60 % of the re-calibrated misfit; the
+/// spec with the suggested lines, re-calibrated from the probe's point,
 /// has χ²/ν < 2 and at most a fifth of the misfit; history holds both revisions, falling.
+/// About six minutes on two cores (120-grain heaps, six sizes): run with `--ignored`;
+/// the cheap cases of the suite (tests/hidden_suite.rs) run by default.
 #[test]
+#[ignore]
 fn compare_diagnose_fix_and_watch_the_error_fall() {
     let dir = std::env::temp_dir().join(format!("calib-hidden-effect-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -222,15 +224,18 @@ fn compare_diagnose_fix_and_watch_the_error_fall() {
         "{fixed}"
     );
     std::fs::write(dir.join("user.calib"), &fixed).unwrap();
-    // ... and re-calibrates from the values diagnose found (SI units on the command line)
+    // ... and re-calibrates from the values diagnose found (each in its range's unit)
     let mut args: Vec<String> = ["compare", "user.calib", "--fit"]
         .iter()
         .map(|s| s.to_string())
         .collect();
     for (k, v) in top["point"].as_object().unwrap() {
-        let unit = if k == "gamma" { "J/m2" } else { "" };
         args.push("--set".into());
-        args.push(format!("{k}={}{unit}", v.as_f64().unwrap()));
+        args.push(format!(
+            "{k}={}{}",
+            v["value"].as_f64().unwrap(),
+            v["unit"].as_str().unwrap()
+        ));
     }
     args.extend(jobs.iter().map(|s| s.to_string()));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();

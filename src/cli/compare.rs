@@ -61,7 +61,10 @@ pub struct Args {
     /// Re-calibrate the free parameters against all measurements first (scan, then Levenberg–Marquardt)
     #[arg(long)]
     pub fit: bool,
-    /// Levenberg–Marquardt iterations of --fit (at most; it stops when χ² stops falling)
+    /// The search of --fit: the calibrator (gp) or scan + Levenberg–Marquardt (lm)
+    #[arg(long, value_enum, default_value_t)]
+    pub search: recalibrate::Method,
+    /// Levenberg–Marquardt iterations of --fit --search lm (at most; it stops when χ² stops falling)
     #[arg(long, default_value_t = 8)]
     pub iterations: usize,
 }
@@ -240,6 +243,52 @@ pub fn response_unit(spec: &Spec, test: &str, response: &str) -> (f64, String) {
     (1.0 / f, unit.to_string())
 }
 
+/// Every `point` object of a JSON output (parameter → SI value) rewritten as parameter →
+/// `{"value": in the unit of its range, "unit": …, "si": …}`, the unit of `spec`'s
+/// parameter; a diagnosis's candidates use their own spec (their new parameter).
+pub fn json_with_units(spec: &Spec, v: &mut serde_json::Value) {
+    fn convert(spec: &Spec, p: &mut serde_json::Value) {
+        let Some(obj) = p.as_object_mut() else { return };
+        for (k, x) in obj.iter_mut() {
+            if let Some(si) = x.as_f64() {
+                let (unit, f) = crate::plan::parameter_unit(spec, k);
+                *x = serde_json::json!({"value": si / f, "unit": unit, "si": si});
+            }
+        }
+    }
+    fn walk(spec: &Spec, v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m.iter_mut() {
+                    if k == "point" {
+                        convert(spec, x);
+                    } else {
+                        walk(spec, x);
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(|x| walk(spec, x)),
+            _ => {}
+        }
+    }
+    walk(spec, v);
+}
+
+/// [`json_with_units`] of a diagnosis: each candidate's point in its own spec's units.
+pub fn diagnosis_json(
+    spec: &Spec,
+    d: &crate::diagnose::Diagnosis,
+) -> Result<serde_json::Value, String> {
+    let mut v = serde_json::to_value(d).map_err(|e| e.to_string())?;
+    if let Some(cs) = v["candidates"].as_array_mut() {
+        for (c, cv) in d.candidates.iter().zip(cs.iter_mut()) {
+            json_with_units(c.spec.as_ref().unwrap_or(spec), cv);
+        }
+    }
+    json_with_units(spec, &mut v);
+    Ok(v)
+}
+
 /// The comparison table for people.
 pub fn table(spec: &Spec, c: &Comparison) -> String {
     let mut s = format!(
@@ -320,10 +369,9 @@ pub fn run(args: &Args) -> ExitCode {
             &s.point,
             &free,
             &sim,
-            &recalibrate::Lm {
-                iterations: args.iterations,
-                scan: true,
-            },
+            args.search
+                .search(free.len(), args.iterations, &sim, s.spec.study.seed)
+                .as_ref(),
             "calibrate",
             None,
         ) {
@@ -344,10 +392,17 @@ pub fn run(args: &Args) -> ExitCode {
         Err(e) => return err_exit(e, 2),
     };
     match c.format {
-        Format::Json => match serde_json::to_string_pretty(&cmp) {
-            Ok(j) => println!("{j}"),
-            Err(e) => return err_exit(e, 2),
-        },
+        Format::Json => {
+            let mut v = match serde_json::to_value(&cmp) {
+                Ok(v) => v,
+                Err(e) => return err_exit(e, 2),
+            };
+            json_with_units(&s.spec, &mut v);
+            match serde_json::to_string_pretty(&v) {
+                Ok(j) => println!("{j}"),
+                Err(e) => return err_exit(e, 2),
+            }
+        }
         Format::Human => {
             if args.fit {
                 let pts: Vec<String> = cmp

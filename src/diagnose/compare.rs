@@ -252,6 +252,76 @@ pub fn run_groups(
         .collect())
 }
 
+/// One run of every measured condition at each of `points` (a parameter point and the
+/// replicate index r of its seed `run_seed(seed, r)`), all in one batch through the
+/// store: per point, the value of each measurement. A failed run is an error.
+pub fn run_points(
+    spec: &Spec,
+    points: &[(IndexMap<String, f64>, usize)],
+    sim: &Sim,
+    label: &str,
+) -> Result<Vec<Vec<f64>>, String> {
+    let (groups, group_of) = groups(spec);
+    let mut jobs = Vec::new();
+    for (point, k) in points {
+        let set: Vec<(String, f64)> = point.iter().map(|(a, v)| (a.clone(), *v)).collect();
+        for (test, at) in &groups {
+            let req = crate::run::request(
+                spec,
+                test,
+                &set,
+                at,
+                run_seed(spec.study.seed, *k),
+                &sim.fidelity,
+            )
+            .map_err(|e| e.to_string())?;
+            jobs.push(Job::new(spec, req, label, *k));
+        }
+    }
+    let done = through_store(
+        spec,
+        sim.store,
+        sim.meshes,
+        &LocalPool {
+            workers: sim.workers,
+        },
+        label,
+        &jobs,
+        sim.progress,
+    )?;
+    sim.computed.fetch_add(
+        done.iter().filter(|d| !d.cached).count(),
+        std::sync::atomic::Ordering::Relaxed,
+    );
+    let g = groups.len();
+    (0..points.len())
+        .map(|p| {
+            spec.measurements
+                .iter()
+                .zip(&group_of)
+                .map(|(m, &k)| {
+                    let d = &done[p * g + k];
+                    d.record
+                        .response(&m.response)
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| {
+                            let why = match &d.record.outcome {
+                                crate::run::store::Outcome::Failed { reason } => reason.clone(),
+                                _ => format!("no response `{}`", m.response),
+                            };
+                            format!(
+                                "{}.{} at {}: a run failed ({why})",
+                                m.test,
+                                m.response,
+                                describe_at(&m.at)
+                            )
+                        })
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Runs a plan costs: the most replicates asked for at each distinct measured condition.
 pub fn plan_runs(spec: &Spec, plan: &[usize]) -> usize {
     let (groups, group_of) = groups(spec);

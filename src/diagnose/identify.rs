@@ -46,6 +46,38 @@ pub fn flat_directions(spec: &Spec, free: &[String], re: &Refit) -> Vec<Flat> {
         .collect();
     let mut out = Vec::new();
     for (j, name) in free.iter().enumerate() {
+        // a search that mapped where the measurements are met says it directly
+        if let Some(Some([a, b])) = re.solution_ranges.get(j) {
+            if b - a >= FLAT_SPAN {
+                let mut u: Vec<f64> = free
+                    .iter()
+                    .map(|f| {
+                        let p = &spec.parameters[f];
+                        (re.best.point[f] - p.low) / (p.high - p.low)
+                    })
+                    .collect();
+                u[j] = *a;
+                let pl = coded_point(spec, &re.best.point, free, &u);
+                u[j] = *b;
+                let ph = coded_point(spec, &re.best.point, free, &u);
+                let show = |p: &IndexMap<String, f64>| super::in_unit(spec, name, p[name]);
+                out.push(Flat {
+                    parameter: name.clone(),
+                    low: pl[name],
+                    high: ph[name],
+                    sentence: format!(
+                        "`{name}` is loosely determined: the calibrator's surrogates meet every measurement from {} to {}",
+                        show(&pl),
+                        show(&ph)
+                    ),
+                    ends: vec![
+                        (format!("{name} = {}", show(&pl)), pl),
+                        (format!("{name} = {}", show(&ph)), ph),
+                    ],
+                });
+            }
+            continue;
+        }
         let lo = near.iter().min_by(|a, b| a.0[j].total_cmp(&b.0[j]));
         let hi = near.iter().max_by(|a, b| a.0[j].total_cmp(&b.0[j]));
         let (Some(lo), Some(hi)) = (lo, hi) else {

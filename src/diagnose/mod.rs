@@ -175,6 +175,7 @@ pub fn diagnose(
     spec: &Spec,
     point: &IndexMap<String, f64>,
     sim: &Sim,
+    method: recalibrate::Method,
     iterations: usize,
 ) -> Result<Diagnosis, String> {
     let comparison = compare::compare(spec, point, sim, 0)?;
@@ -198,10 +199,6 @@ pub fn diagnose(
         "recalibrate",
         Some(&noise),
     )?;
-    let per_point = compare::plan_runs(
-        spec,
-        &noise.iter().map(|n| n.replicates).collect::<Vec<_>>(),
-    );
     let mut evaluations = 1 + re.evaluations;
     let b = &re.best;
     let reads = readings(spec, &trends);
@@ -209,15 +206,31 @@ pub fn diagnose(
         .iter()
         .any(|t| t.significant && t.slope < 0.0 && size_conditions(spec).contains(&t.condition));
     let (applied, skipped) = catalogue::candidates(spec);
-    let local = Lm {
-        iterations,
-        scan: false,
-    };
     let mut candidates = Vec::new();
+    let mut refit_runs = re.runs;
     for a in applied {
         let label = format!("probe {}", a.effect);
-        let (c, evals) = probe(spec, &a, b, &free, sim, &local, &label, &noise, size_trend);
+        let p = free.len() + usize::from(a.new_parameter.is_some());
+        let search: Box<dyn Search> = match method {
+            recalibrate::Method::Lm => Box::new(Lm {
+                iterations,
+                scan: false,
+            }),
+            m => m.search(p, iterations, sim, spec.study.seed),
+        };
+        let (c, evals, r) = probe(
+            spec,
+            &a,
+            b,
+            &free,
+            sim,
+            search.as_ref(),
+            &label,
+            &noise,
+            size_trend,
+        );
         evaluations += evals;
+        refit_runs += r;
         candidates.push(c);
     }
     candidates.sort_by(|x, y| x.misfit_after.total_cmp(&y.misfit_after));
@@ -324,7 +337,7 @@ pub fn diagnose(
         evaluations += r.models;
         runs += r.runs;
     }
-    runs += (evaluations - 1) * per_point;
+    runs += refit_runs;
     Ok(Diagnosis {
         failures: comparison
             .rows
@@ -361,7 +374,7 @@ pub fn in_unit(spec: &Spec, name: &str, x: f64) -> String {
 
 /// One candidate: its size scanned (a new parameter, or a knob the spec is rebuilt for),
 /// then the existing free parameters and the new one re-fitted from the best scanned
-/// point. Returns the candidate and the parameter points simulated.
+/// point. Returns the candidate, the parameter points simulated and the runs asked for.
 #[allow(clippy::too_many_arguments)]
 fn probe(
     spec: &Spec,
@@ -373,8 +386,12 @@ fn probe(
     label: &str,
     noise: &[compare::Noise],
     size_trend: bool,
-) -> (Candidate, usize) {
+) -> (Candidate, usize, usize) {
     let mut evaluations = 0;
+    let per_point = compare::plan_runs(
+        spec,
+        &noise.iter().map(|n| n.replicates).collect::<Vec<_>>(),
+    );
     let mut start = b.point.clone();
     let mut cfree = free.to_vec();
     let mut cspec = a.spec.clone();
@@ -386,7 +403,7 @@ fn probe(
             .ok()
             .map(|sims| compare::summarise_with(s, q, &sims, 0, Some(noise)).chi2)
     };
-    if let Some((name, v)) = &a.new_parameter {
+    if let Some((name, v)) = a.new_parameter.as_ref().filter(|_| !search.global()) {
         // The effect's size is unknown and its response may be far from linear: scan
         // its range before the local refit, and start from the best scanned value.
         start.insert(name.clone(), *v);
@@ -406,6 +423,8 @@ fn probe(
         if best.0 < b.chi2 {
             start.insert(name.clone(), best.1);
         }
+    }
+    if let Some((name, _)) = &a.new_parameter {
         cfree.push(name.clone());
     }
     if let Some(k) = &a.knob {
@@ -459,8 +478,9 @@ fn probe(
     };
     let fit = match recalibrate::refit(&cspec, &start, &cfree, sim, search, label, Some(noise)) {
         Ok(f) => f,
-        Err(e) => return (failed(e, start), evaluations),
+        Err(e) => return (failed(e, start), evaluations, evaluations * per_point),
     };
+    let runs = evaluations * per_point + fit.runs;
     evaluations += fit.evaluations;
     let after = &fit.best;
     // the knob is fitted too: one more parameter against the data
@@ -533,6 +553,7 @@ fn probe(
             spec: Some(cspec),
         },
         evaluations,
+        runs,
     )
 }
 

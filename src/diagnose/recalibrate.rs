@@ -35,18 +35,161 @@ pub struct Refit {
     /// Every point the search asked about: coded point and χ².
     #[serde(skip)]
     pub evaluated: Vec<(Vec<f64>, f64)>,
+    /// Where the search found the measurements met (coded [min, max] per parameter), when
+    /// it says.
+    pub solution_ranges: Vec<Option<[f64; 2]>>,
+    /// Simulations asked for: every measured condition's runs at each point, the
+    /// replicate plan's at mean-of-replicates points.
+    pub runs: usize,
 }
 
-/// What a search sees: z (one per measurement) at a coded point, through the store.
+/// What a search sees: z (one per measurement) at a coded point (the mean of the held
+/// replicate plan, common seeds), or single runs, through the store.
 pub trait Objective {
     fn dims(&self) -> usize;
     fn z(&mut self, u: &[f64]) -> Result<Vec<f64>, String>;
+    /// The targets in units of each residual's σ: measured value and its uncertainty.
+    fn targets(&self) -> Vec<crate::calibrate::Target>;
+    /// One run at each (coded point, replicate index): each measurement's value in units
+    /// of its σ.
+    fn single(&mut self, points: &[(Vec<f64>, usize)]) -> Result<Vec<Vec<f64>>, String>;
+    /// A search that knows which region fits (coded [min, max] per parameter) says so.
+    fn solution_ranges(&mut self, ranges: Vec<Option<[f64; 2]>>);
+}
+
+/// The calibrator of the tool ([`crate::calibrate`]): GP surrogates per measurement with
+/// the run-to-run noise estimated, batches by expected improvement of the misfit, a
+/// replicate verification built in; single runs with fresh seeds at repeated points. The
+/// start's replicate runs are given to it as prior runs (store hits); its final point is
+/// then evaluated with the held replicate plan, so its misfit is on the same yardstick
+/// as every other point's.
+pub struct Calibrator {
+    /// Runs (one per measured condition each) it may make.
+    pub budget: usize,
+    pub batch: usize,
+    pub seed: u64,
+    /// Replicates of the start given as prior runs.
+    pub prior_replicates: usize,
+}
+
+impl Calibrator {
+    /// The budget for p parameters: 6 + 5p runs of every measured condition.
+    pub fn for_parameters(p: usize, batch: usize, seed: u64, prior_replicates: usize) -> Self {
+        Calibrator {
+            budget: 6 + 5 * p,
+            batch: batch.max(1),
+            seed,
+            prior_replicates,
+        }
+    }
+}
+
+impl Search for Calibrator {
+    fn minimise(&self, f: &mut dyn Objective, start: &[f64]) -> Result<usize, String> {
+        let p = f.dims();
+        f.z(start)?;
+        if p == 0 {
+            return Ok(0);
+        }
+        let problem = crate::calibrate::Problem {
+            factors: (0..p).map(|j| format!("x{j}")).collect(),
+            targets: f.targets(),
+        };
+        let to_box = |c: &[f64]| -> Vec<f64> { c.iter().map(|x| 0.5 * (x + 1.0)).collect() };
+        let coded: Vec<f64> = start.iter().map(|u| 2.0 * u - 1.0).collect();
+        let prior_pts: Vec<(Vec<f64>, usize)> = (0..self.prior_replicates)
+            .map(|k| (start.to_vec(), k))
+            .collect();
+        let prior_vals = f.single(&prior_pts)?;
+        let opts = crate::calibrate::Options {
+            budget: self.budget,
+            initial: (p + 2).max(4),
+            batch: self.batch,
+            replicates: 3,
+            tolerance: None,
+            seed: self.seed,
+            prior: prior_vals.into_iter().map(|v| (coded.clone(), v)).collect(),
+            ..Default::default()
+        };
+        let mut seen: Vec<(Vec<u64>, usize)> = Vec::new();
+        let mut ev = |batch: &[crate::calibrate::Proposal]| -> Result<Vec<Vec<f64>>, String> {
+            let pts: Vec<(Vec<f64>, usize)> = batch
+                .iter()
+                .map(|pr| {
+                    let key: Vec<u64> = pr.coded.iter().map(|x| x.to_bits()).collect();
+                    let k = match seen.iter_mut().find(|s| s.0 == key) {
+                        Some(s) => {
+                            s.1 += 1;
+                            s.1
+                        }
+                        None => {
+                            // a fresh point starts past the prior's seeds at the start
+                            let first = if pr.coded == coded {
+                                self.prior_replicates
+                            } else {
+                                0
+                            };
+                            seen.push((key, first));
+                            first
+                        }
+                    };
+                    (to_box(&pr.coded), k)
+                })
+                .collect();
+            f.single(&pts)
+        };
+        let cal = crate::calibrate::calibrate(&problem, &mut ev, &opts)?;
+        f.solution_ranges(
+            cal.solution_set
+                .ranges
+                .iter()
+                .map(|r| r.map(|[a, b]| [0.5 * (a + 1.0), 0.5 * (b + 1.0)]))
+                .collect(),
+        );
+        f.z(&to_box(&cal.point))?;
+        Ok(cal.runs_used)
+    }
+    fn global(&self) -> bool {
+        true
+    }
 }
 
 /// A way to minimise Σ z² over the coded box [0, 1]^p from a start; returns the
 /// iterations it made. The caller keeps the best point the objective was asked about.
 pub trait Search {
     fn minimise(&self, f: &mut dyn Objective, start: &[f64]) -> Result<usize, String>;
+    /// It explores the whole box itself (no scan of a new parameter needed first).
+    fn global(&self) -> bool {
+        false
+    }
+}
+
+/// Which search the refits of a diagnosis (and `compare --fit`) use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Default)]
+pub enum Method {
+    /// The calibrator ([`Calibrator`]).
+    #[default]
+    Gp,
+    /// Scan and Levenberg–Marquardt ([`Lm`]).
+    Lm,
+}
+
+impl Method {
+    /// The search for `p` free parameters; `iterations` bounds Levenberg–Marquardt.
+    pub fn search(self, p: usize, iterations: usize, sim: &Sim, seed: u64) -> Box<dyn Search> {
+        match self {
+            Method::Gp => Box::new(Calibrator::for_parameters(
+                p,
+                sim.workers.max(2),
+                seed,
+                sim.replicates,
+            )),
+            Method::Lm => Box::new(Lm {
+                iterations,
+                scan: true,
+            }),
+        }
+    }
 }
 
 /// Coarse scan, then bounded Levenberg–Marquardt: at most `iterations` Jacobians (forward
@@ -162,6 +305,8 @@ struct Fit<'a> {
     label: &'a str,
     best: Option<(f64, Vec<f64>, Vec<Simulated>)>,
     evaluated: Vec<(Vec<f64>, f64)>,
+    ranges: Vec<Option<[f64; 2]>>,
+    single_runs: usize,
 }
 
 impl Fit<'_> {
@@ -211,6 +356,42 @@ impl Objective for Fit<'_> {
         }
         Ok(z)
     }
+    fn targets(&self) -> Vec<crate::calibrate::Target> {
+        self.spec
+            .measurements
+            .iter()
+            .zip(compare::measured_u(self.spec))
+            .zip(&self.noise)
+            .map(|((m, u), n)| crate::calibrate::Target {
+                label: format!(
+                    "{}.{} at {}",
+                    m.test,
+                    m.response,
+                    compare::describe_at(&m.at)
+                ),
+                value: m.value / n.sigma,
+                u: u.0 / n.sigma,
+            })
+            .collect()
+    }
+    fn single(&mut self, points: &[(Vec<f64>, usize)]) -> Result<Vec<Vec<f64>>, String> {
+        let pts: Vec<(IndexMap<String, f64>, usize)> =
+            points.iter().map(|(u, k)| (self.point(u), *k)).collect();
+        self.single_runs += points.len();
+        let vals = compare::run_points(self.spec, &pts, self.sim, self.label)?;
+        Ok(vals
+            .into_iter()
+            .map(|v| {
+                v.iter()
+                    .zip(&self.noise)
+                    .map(|(x, n)| x / n.sigma)
+                    .collect()
+            })
+            .collect())
+    }
+    fn solution_ranges(&mut self, ranges: Vec<Option<[f64; 2]>>) {
+        self.ranges = ranges;
+    }
 }
 
 fn ss(z: &[f64]) -> f64 {
@@ -258,6 +439,8 @@ pub fn refit(
         label,
         best: None,
         evaluated: Vec::new(),
+        ranges: Vec::new(),
+        single_runs: 0,
     };
     let u0: Vec<f64> = free
         .iter()
@@ -280,8 +463,11 @@ pub fn refit(
         start: first,
         best,
         iterations,
+        runs: fit.single_runs * compare::plan_runs(spec, &vec![1; spec.measurements.len()])
+            + fit.evaluations * compare::plan_runs(spec, &fit.plan),
         evaluations: fit.evaluations.max(1),
         evaluated: fit.evaluated,
+        solution_ranges: fit.ranges,
     })
 }
 
