@@ -132,11 +132,25 @@ impl Checker<'_> {
                         continue;
                     };
                     match parse_measure_csv(&text, test, dim, measured_bounds(resp)) {
-                        Ok(rows) => out.extend(rows.into_iter().map(|(at, value, sd, n)| Measurement { test: t.name.clone(), response: r.name.clone(), at, value, sd, n, span: m.span })),
-                        Err(e) => self.err(
+                        Ok((rows, repeats)) => {
+                            for e in repeats {
+                                self.err(
+                                    Diagnostic::new(Code::MeasureRowRepeated, path.span, format!("`{}`: {e}", path.value))
+                                        .label("a row repeated")
+                                        .help("delete the repeated row; repeats of a measurement are one row with `sd` and `n`"),
+                                );
+                            }
+                            out.extend(rows.into_iter().map(|(at, value, sd, n)| Measurement { test: t.name.clone(), response: r.name.clone(), at, value, sd, n, span: m.span }))
+                        }
+                        Err(CsvError::Malformed(e)) => self.err(
                             Diagnostic::new(Code::MeasureFile, path.span, format!("`{}`: {e}", path.value))
                                 .label("malformed file")
                                 .help("header: one column per condition (`name [unit]`), then `value [unit]`, optional `sd [unit]` and `n`"),
+                        ),
+                        Err(CsvError::Conflict(e)) => self.err(
+                            Diagnostic::new(Code::MeasureConflict, path.span, format!("`{}`: {e}", path.value))
+                                .label("two values for one measurement")
+                                .help("give one row per condition: the mean of the repeats, with `sd` and `n`"),
                         ),
                     }
                 }
@@ -884,15 +898,64 @@ fn declared_tests(file: &ast::File) -> Vec<String> {
 
 type Row = (Vec<(String, f64)>, f64, Option<f64>, Option<u64>);
 
+/// Why a measurement file cannot be used.
+enum CsvError {
+    /// Its layout or a cell (E0802).
+    Malformed(String),
+    /// Two rows at the same conditions with different values (E0803).
+    Conflict(String),
+}
+
+impl From<String> for CsvError {
+    fn from(e: String) -> Self {
+        CsvError::Malformed(e)
+    }
+}
+
 /// Parse a measurement CSV: one column per test condition (`name [unit]`), `value [unit]`,
 /// optional `sd [unit]` and `n`; each value within `bounds` (a `kind` of response). Errors
-/// name the row and column.
+/// name the row and column. A row that repeats an earlier one exactly is counted once and
+/// named in the second list; two rows at the same conditions with different values are an
+/// error (one row is one measurement: repeats are its `sd` and `n`).
 fn parse_measure_csv(
     text: &str,
     test: &Test,
     dim: Dim,
+    bounds: (Bounds, &str),
+) -> Result<(Vec<Row>, Vec<String>), CsvError> {
+    let mut rows: Vec<Row> = Vec::new();
+    // Per kept row: its line and its value as written.
+    let mut seen: Vec<(usize, String)> = Vec::new();
+    let mut repeats = Vec::new();
+    for (lineno, row, written, at) in measure_rows(text, test, dim, bounds)? {
+        match rows.iter().position(|r| r.0 == row.0) {
+            Some(k) if rows[k] == row => repeats.push(format!(
+                "line {lineno} repeats line {} ({at}): counted once",
+                seen[k].0
+            )),
+            Some(k) => {
+                return Err(CsvError::Conflict(format!(
+                    "lines {} and {lineno} both measure at {at}: {} and {written}",
+                    seen[k].0, seen[k].1
+                )))
+            }
+            None => {
+                rows.push(row);
+                seen.push((lineno, written));
+            }
+        }
+    }
+    Ok((rows, repeats))
+}
+
+/// The rows of a measurement file, each with its line, its value as written and its
+/// conditions as written.
+fn measure_rows(
+    text: &str,
+    test: &Test,
+    dim: Dim,
     (bounds, kind): (Bounds, &str),
-) -> Result<Vec<Row>, String> {
+) -> Result<Vec<(usize, Row, String, String)>, String> {
     let (header, table) = super::tests::parse_table(text)?;
     struct Col {
         name: String,
@@ -963,6 +1026,7 @@ fn parse_measure_csv(
     }
     let mut rows = Vec::new();
     for (lineno, cells) in table {
+        let (mut written, mut where_) = (String::new(), Vec::new());
         let mut at = Vec::new();
         let (mut value, mut sd, mut n) = (None, None, None);
         for (col, &x) in cols.iter().zip(&cells) {
@@ -976,7 +1040,10 @@ fn parse_measure_csv(
                         col.unit
                     ))
                 }
-                "value" => value = Some(si),
+                "value" => {
+                    value = Some(si);
+                    written = format!("{x}{}", col.unit);
+                }
                 "sd" if si < 0.0 => {
                     return Err(format!("line {lineno}: a negative standard deviation"))
                 }
@@ -997,6 +1064,7 @@ fn parse_measure_csv(
                         ));
                     }
                     at.push((c.to_string(), si));
+                    where_.push(format!("{c} {x}{}", col.unit));
                 }
             }
         }
@@ -1008,7 +1076,17 @@ fn parse_measure_csv(
                 None => ordered.push((cname.clone(), cond.values[0])),
             }
         }
-        rows.push((ordered, value.unwrap_or_default(), sd, n));
+        let where_ = if where_.is_empty() {
+            "the test's conditions".to_string()
+        } else {
+            where_.join(", ")
+        };
+        rows.push((
+            lineno,
+            (ordered, value.unwrap_or_default(), sd, n),
+            written,
+            where_,
+        ));
     }
     Ok(rows)
 }

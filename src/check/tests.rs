@@ -1456,6 +1456,8 @@ fn body_contains(b: &Body, p: [f64; 3], at: &dyn Fn(&Val) -> Option<f64>) -> boo
 pub(super) type Table = (Vec<String>, Vec<(usize, Vec<f64>)>);
 
 pub(super) fn parse_table(text: &str) -> Result<Table, String> {
+    // A byte-order mark (spreadsheets write one) is no part of the header.
+    let text = text.strip_prefix(crate::syntax::BOM).unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()

@@ -13,7 +13,6 @@ use crate::diagnose::{self, plot, recalibrate, Sim};
 use crate::run::execute::Event;
 use crate::run::store::DirStore;
 use indexmap::IndexMap;
-use sha2::{Digest, Sha256};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -193,10 +192,12 @@ pub fn sim<'a>(s: &'a Setup, c: &Common, progress: &'a (dyn Fn(Event) + Sync)) -
 
 /// Append the misfit to `<store>/history.jsonl`: one write of one line, then fsync.
 pub fn record(s: &Setup, c: &Comparison, kind: &str, file: &Path) -> Result<(), String> {
-    let hash: String = Sha256::digest(s.source.as_bytes())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let hash = crate::diagnose::history::spec_hash(
+        &s.source,
+        &DiskFiles {
+            root: s.dir.clone(),
+        },
+    );
     let time = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());

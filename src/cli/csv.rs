@@ -63,6 +63,8 @@ pub fn parse(text: &str) -> Result<Table, String> {
     let mut headers: Option<Vec<String>> = None;
     let mut rows = Vec::new();
     let mut lines = Vec::new();
+    // A byte-order mark (spreadsheets write one) is no part of the first header.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     for (i, raw) in text.lines().enumerate() {
         let lineno = i + 1;
         let line = raw.trim_end_matches('\r');
@@ -71,7 +73,18 @@ pub fn parse(text: &str) -> Result<Table, String> {
         }
         let fields = split_line(line, lineno)?;
         match &headers {
-            None => headers = Some(fields),
+            None => {
+                for (j, f) in fields.iter().enumerate() {
+                    if let Some(k) = fields[..j].iter().position(|g| g == f) {
+                        return Err(format!(
+                            "line {lineno}: columns {} and {} are both named '{f}'",
+                            k + 1,
+                            j + 1
+                        ));
+                    }
+                }
+                headers = Some(fields)
+            }
             Some(h) => {
                 if fields.len() != h.len() {
                     return Err(format!(

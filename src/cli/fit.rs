@@ -145,6 +145,16 @@ pub fn analyse(args: &Args, text: &str) -> Result<String, Failure> {
     if table.rows.is_empty() {
         return Err(bad(format!("{}: no data rows", args.data.display())));
     }
+    for (i, f) in args.factors.iter().enumerate() {
+        if args.factors[..i].contains(f) {
+            return Err(bad(format!("--factors names '{f}' twice")));
+        }
+        if *f == args.response {
+            return Err(bad(format!(
+                "'{f}' is the response (--response): it cannot also be a factor"
+            )));
+        }
+    }
     let y = csv::column(&table, &args.response).map_err(bad)?;
     let cols: Vec<Vec<f64>> = args
         .factors
@@ -197,6 +207,17 @@ pub fn analyse(args: &Args, text: &str) -> Result<String, Failure> {
         })
         .collect();
     let model = Model::parse(&args.model, &args.factors).map_err(|e| bad(e.to_string()))?;
+    // Fewer runs than coefficients: the fit would drop terms silently (aliased) and show
+    // R² = 1; the data cannot support the model.
+    let coefficients = model.terms.len() + 1;
+    if y.len() < coefficients {
+        return Err(bad(format!(
+            "{} runs cannot fit the model's {} coefficients ({} terms + intercept): use a smaller model or more runs",
+            y.len(),
+            coefficients,
+            model.terms.len()
+        )));
+    }
     if !(args.confidence > 0.0 && args.confidence < 1.0) {
         return Err(bad(format!(
             "--confidence must lie in (0, 1), not {}",
@@ -226,6 +247,12 @@ pub fn analyse(args: &Args, text: &str) -> Result<String, Failure> {
     // Terms one degree up that the data ask for (curvature, an interaction): docs/diagnose.md
     let missing =
         crate::diagnose::surface::missing_terms(&x, &y, &fit.model, &opts).unwrap_or_default();
+    let mut fit = fit;
+    if crate::diagnose::surface::is_exact(&fit, &y) {
+        fit.notes.push(
+            "the model goes through every run (residual sum of squares 0): no F-test is possible, and no missing term can be tested".into(),
+        );
+    }
     let optimization = match args.target {
         Some(t) => Some(optimise(args, &fit, &x, &y, t, ranges.clone())?),
         None => None,
@@ -334,20 +361,36 @@ fn human_optimization(args: &Args, o: &stats::Optimization) -> String {
     s
 }
 
-/// A number in about four significant digits, as Design-Expert prints.
-/// The terms whose partial F-test is significant (p < 0.05), best first.
+/// The terms whose partial F-test is significant (Holm-adjusted p < 0.05), best first;
+/// without one, a line when some raw p-value was below 0.05.
 fn human_missing(m: &[crate::diagnose::surface::TermProbe]) -> String {
-    let sig: Vec<_> = m.iter().filter(|t| t.p_value < 0.05).collect();
+    let sig: Vec<_> = m.iter().filter(|t| t.p_adjusted < 0.05).collect();
     if sig.is_empty() {
-        return String::new();
+        let raw = m.iter().filter(|t| t.p_value < 0.05).count();
+        return match m.first() {
+            Some(best) if raw > 0 => format!(
+                "\nMissing terms: none after adjusting for {} candidate(s) (Holm); {raw} had a raw p below 0.05, the best {} with adjusted p = {}\n",
+                m.len(),
+                best.term,
+                pval(Some(best.p_adjusted))
+            ),
+            _ => String::new(),
+        };
     }
-    let mut s = String::from("\nMissing terms (partial F-test of adding each to the model)\n");
+    let mut s = String::from(
+        "\nMissing terms (partial F-test of adding each to the model; p adjusted for every candidate, Holm)\n",
+    );
     for t in sig.iter().take(3) {
+        let name = if t.aliases.is_empty() {
+            t.term.clone()
+        } else {
+            format!("{} = {}", t.term, t.aliases.join(" = "))
+        };
         s += &format!(
             "  {:<10} F = {:>10}  p = {:<10}  residual SS {} -> {}  adj R² {} -> {}\n",
-            t.term,
-            num(t.f),
-            pval(Some(t.p_value)),
+            name,
+            t.f.map_or_else(|| "inf".to_string(), num),
+            pval(Some(t.p_adjusted)),
             num(t.rss_before),
             num(t.rss_after),
             opt(t.adj_r2_before),
@@ -357,6 +400,7 @@ fn human_missing(m: &[crate::diagnose::surface::TermProbe]) -> String {
     s
 }
 
+/// A number in about four significant digits, as Design-Expert prints.
 fn num(v: f64) -> String {
     if v == 0.0 {
         return "0.0000".into();

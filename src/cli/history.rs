@@ -27,8 +27,17 @@ pub fn run(args: &Args) -> ExitCode {
     let dir = DiskFiles::beside(&args.file).root;
     let root = args.store.clone().unwrap_or_else(|| dir.join(".calib"));
     let path = root.join("history.jsonl");
-    let text = match std::fs::read_to_string(&path) {
-        Ok(t) => t,
+    let text = match std::fs::read(&path) {
+        Ok(bytes) => {
+            let (text, lossy) = history::text_of(&bytes);
+            if lossy {
+                eprintln!(
+                    "warning: {} is not all valid UTF-8 (a line torn by a kill?): read with the broken characters replaced",
+                    path.display()
+                );
+            }
+            text
+        }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
         Err(e) => return err_exit(format!("cannot read {}: {e}", path.display()), 2),
     };

@@ -51,6 +51,36 @@ impl Entry {
     }
 }
 
+/// The hash of a spec revision: SHA-256 of its source, then of each measurement file it
+/// reads (`measure ... from "file"`), as `\0 path \0 length \0 content`, in the order the spec
+/// names them. A spec without measurement files hashes as its source alone (the hash of
+/// histories written before the files counted).
+pub fn spec_hash(source: &str, files: &dyn crate::check::Files) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(source.as_bytes());
+    let (file, _) = crate::syntax::parse(source);
+    for item in &file.items {
+        if let crate::syntax::ast::Item::Measure(m) = item {
+            if let crate::syntax::ast::MeasureSource::File(path) = &m.source {
+                let text = files.read(&path.value).unwrap_or_default();
+                h.update(format!("\0{}\0{}\0", path.value, text.len()).as_bytes());
+                h.update(text.as_bytes());
+            }
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A history file as text: a line torn inside a character (a kill during a write) is
+/// read with that character replaced, and `true` says so.
+pub fn text_of(bytes: &[u8]) -> (String, bool) {
+    match String::from_utf8_lossy(bytes) {
+        std::borrow::Cow::Borrowed(s) => (s.to_string(), false),
+        std::borrow::Cow::Owned(s) => (s, true),
+    }
+}
+
 /// The entries of a history file; malformed lines (a torn write) are skipped and counted.
 pub fn parse(text: &str) -> (Vec<Entry>, usize) {
     let mut bad = 0;
@@ -110,6 +140,66 @@ pub fn table(entries: &[&Entry]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 16: a line cut inside a multi-byte character (a spec named `tést.calib`) is
+    /// read lossily with a warning flag; the other lines still parse.
+    #[test]
+    fn a_line_torn_inside_a_character_reads_lossily() {
+        let mut e = entry();
+        e.spec_file = "tést.calib".into();
+        let line = serde_json::to_string(&e).unwrap();
+        let cut = line.find('é').unwrap() + 1; // inside the two bytes of `é`
+        let mut bytes = line.as_bytes()[..cut].to_vec();
+        bytes.push(b'\n');
+        bytes.extend_from_slice(line.as_bytes());
+        bytes.push(b'\n');
+        assert!(std::str::from_utf8(&bytes).is_err());
+        let (text, lossy) = text_of(&bytes);
+        assert!(lossy);
+        let (v, bad) = parse(&text);
+        assert_eq!((v.len(), bad), (1, 1));
+        assert_eq!(v[0].spec_file, "tést.calib");
+        assert!(!text_of(line.as_bytes()).1);
+    }
+
+    struct OneFile(&'static str);
+    impl crate::check::Files for OneFile {
+        fn exists(&self, _: &str) -> bool {
+            true
+        }
+        fn read(&self, _: &str) -> Option<String> {
+            Some(self.0.to_string())
+        }
+    }
+
+    /// Issue 16: another measurement CSV is another revision; a spec without one hashes as
+    /// its source (SHA-256 of the empty text: e3b0c442...).
+    #[test]
+    fn the_measurement_file_is_part_of_the_spec_hash() {
+        let spec = "measure t.y from \"m.csv\"\n";
+        let a = spec_hash(spec, &OneFile("value [deg]\n30\n"));
+        let b = spec_hash(spec, &OneFile("value [deg]\n31\n"));
+        assert_ne!(a, b);
+        assert_eq!(a, spec_hash(spec, &OneFile("value [deg]\n30\n")));
+        assert!(spec_hash("", &OneFile("x")).starts_with("e3b0c44298fc1c14"));
+    }
+
+    fn entry() -> Entry {
+        Entry {
+            time: 1,
+            kind: "compare".into(),
+            spec_file: "a.calib".into(),
+            spec_hash: "ab".repeat(32),
+            git_commit: None,
+            measurements: 4,
+            chi2: 40.0,
+            nu: 4,
+            chi2_nu: 10.0,
+            rms_relative: 0.1,
+            failures: 2,
+            point: vec![("mu".into(), 0.5)],
+        }
+    }
 
     #[test]
     fn a_torn_line_is_skipped() {

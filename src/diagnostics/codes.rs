@@ -28,6 +28,7 @@ macro_rules! codes {
 codes! {
     Syntax = "E0001", Error, "syntax error";
     UnknownUnit = "E0002", Error, "unknown unit";
+    TooDeep = "E0003", Error, "brackets nested too deep";
     UnknownName = "E0101", Error, "unknown name";
     Duplicate = "E0102", Error, "duplicate definition";
     UnknownProperty = "E0103", Error, "unknown property";
@@ -57,6 +58,8 @@ codes! {
     MeasureCondition = "E0702", Error, "measurement at an unknown condition";
     FileNotFound = "E0801", Error, "file not found";
     MeasureFile = "E0802", Error, "malformed measurement file";
+    MeasureConflict = "E0803", Error, "two values for one measurement";
+    MeasureRowRepeated = "W0804", Warning, "measurement row repeated";
     LiggghtsNoJkr = "E0901", Error, "LIGGGHTS has no JKR cohesion";
     LiggghtsUnsupported = "E0902", Error, "feature the LIGGGHTS backend cannot translate";
 }

@@ -8,9 +8,11 @@
 //!   its first unchecked edit while edits keep coming. Nothing is simulated.
 //! - Hover, completion, go to definition, references, document symbols (see [`index`]) and
 //!   formatting (the `calib fmt` formatter).
-//! - A message that is not JSON-RPC is logged to stderr and skipped; a handler that panics
+//! - A message that is not JSON-RPC, or badly framed (see [`framing`]), is logged to stderr
+//!   and skipped; the server reads on from the next header. A handler that panics
 //!   is answered with an error; neither stops the server.
 
+pub mod framing;
 pub mod index;
 
 use crate::check::{self, Files, NoFiles};
@@ -57,18 +59,22 @@ fn stdio() -> (Connection, std::thread::JoinHandle<()>) {
         }
     });
     std::thread::spawn(move || {
-        let mut input = std::io::stdin().lock();
+        let mut input = framing::Reader::new(std::io::stdin().lock());
         loop {
-            match Message::read(&mut input) {
-                Ok(Some(msg)) => {
-                    if to_server.send(msg).is_err() {
-                        break;
+            match input.next() {
+                Ok(framing::Frame::Message(body)) => match serde_json::from_slice::<Message>(&body)
+                {
+                    Ok(msg) => {
+                        if to_server.send(msg).is_err() {
+                            break;
+                        }
                     }
+                    Err(e) => eprintln!("calib lsp: skipped a message that is no JSON-RPC: {e}"),
+                },
+                Ok(framing::Frame::Skipped(why)) => {
+                    eprintln!("calib lsp: skipped a badly framed message: {why}");
                 }
-                Ok(None) => break,
-                Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
-                    eprintln!("calib lsp: skipped a malformed message: {e}");
-                }
+                Ok(framing::Frame::End) => break,
                 Err(e) => {
                     eprintln!("calib lsp: cannot read stdin: {e}");
                     break;

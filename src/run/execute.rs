@@ -6,7 +6,7 @@
 //! [`through_store`], so no run is ever computed twice.
 
 use super::builtin::{self, Meshes};
-use super::store::{run_hash, Outcome, RunRecord, Store, ENGINE_VERSION};
+use super::store::{run_hash, Lookup, Outcome, RunRecord, Store, ENGINE_VERSION};
 use super::{external, recorded, RunRequest};
 use crate::check::{Backend, Spec};
 use crate::dem::Clock;
@@ -220,10 +220,32 @@ pub fn through_store(
     jobs: &[Job],
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Vec<Done>, String> {
-    let lookup = |j: &Job| {
-        store
-            .get(&j.hash)
-            .filter(|r| matches!(r.outcome, Outcome::Ok { .. }))
+    // A stored record is used when it is whole (its checksum), of this very run (its
+    // request hashes to the job's hash again) and successful; one that cannot be trusted
+    // is computed again, with a warning.
+    let warn = |message: String| {
+        progress(Event::Note {
+            stage: stage.into(),
+            message: format!("warning: {message}: computing it again"),
+        })
+    };
+    let lookup = |j: &Job| match store.lookup(&j.hash) {
+        Lookup::Found(r) => {
+            let again = Job::new(spec, RunRequest::from(&r.request), &j.stage, j.occurrence);
+            if again.hash != j.hash {
+                warn(format!(
+                    "stored run {}: its request is another run's",
+                    &j.hash[..j.hash.len().min(12)]
+                ));
+                return None;
+            }
+            matches!(r.outcome, Outcome::Ok { .. }).then_some(r)
+        }
+        Lookup::Untrusted(why) => {
+            warn(why);
+            None
+        }
+        Lookup::Missing => None,
     };
     let mut slots: Vec<Option<Done>> = jobs
         .iter()

@@ -84,9 +84,22 @@ pub enum Outcome {
     Failed { reason: String },
 }
 
+/// What the store holds under a hash.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Lookup {
+    Missing,
+    Found(RunRecord),
+    /// Something is there but cannot be trusted (why): it is computed again.
+    Untrusted(String),
+}
+
 /// Where results are kept. The campaign only asks and tells through this trait.
 pub trait Store: Sync {
     fn get(&self, hash: &str) -> Option<RunRecord>;
+    /// Like [`Store::get`], and says why a record that is there is not returned.
+    fn lookup(&self, hash: &str) -> Lookup {
+        self.get(hash).map_or(Lookup::Missing, Lookup::Found)
+    }
     fn put(&self, record: &RunRecord) -> Result<(), String>;
     /// Drop a record (one about to be computed again, so that its stale version cannot be
     /// mistaken for the new one).
@@ -98,19 +111,67 @@ pub struct DirStore {
     pub root: PathBuf,
 }
 
+/// The SHA-256 (hex) of a record's compact JSON: stored beside it as `checksum`, so that a
+/// record edited by hand or damaged on disk is not trusted.
+pub fn checksum(record: &RunRecord) -> String {
+    let bytes = serde_json::to_vec(record).unwrap_or_default();
+    Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 impl Store for DirStore {
     fn get(&self, hash: &str) -> Option<RunRecord> {
-        let text =
-            std::fs::read_to_string(self.root.join("runs").join(format!("{hash}.json"))).ok()?;
-        serde_json::from_str(&text)
-            .ok()
-            .filter(|r: &RunRecord| r.hash == hash)
+        match self.lookup(hash) {
+            Lookup::Found(r) => Some(r),
+            _ => None,
+        }
+    }
+    /// A record is trusted when it parses, names the hash it is stored under, and its
+    /// `checksum` is that of its content. A record without a checksum (written before
+    /// calib kept one) is trusted as it was: see docs/campaign.md.
+    fn lookup(&self, hash: &str) -> Lookup {
+        let path = self.root.join("runs").join(format!("{hash}.json"));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Lookup::Missing;
+        };
+        let short = &hash[..hash.len().min(12)];
+        let untrusted = |why: String| Lookup::Untrusted(format!("stored run {short}: {why}"));
+        let mut value: serde_json::Value = match serde_json::from_str(&text) {
+            Ok(v) => v,
+            Err(e) => return untrusted(format!("not a record ({e})")),
+        };
+        let stored_sum = value
+            .as_object_mut()
+            .and_then(|o| o.remove("checksum"))
+            .and_then(|c| c.as_str().map(str::to_string));
+        let record: RunRecord = match serde_json::from_value(value) {
+            Ok(r) => r,
+            Err(e) => return untrusted(format!("not a record ({e})")),
+        };
+        if record.hash != hash {
+            return untrusted(format!(
+                "the record says it is run {}",
+                &record.hash[..record.hash.len().min(12)]
+            ));
+        }
+        match stored_sum {
+            Some(sum) if sum != checksum(&record) => {
+                untrusted("its content does not match its checksum (edited or damaged)".into())
+            }
+            _ => Lookup::Found(record),
+        }
     }
     fn put(&self, record: &RunRecord) -> Result<(), String> {
         let dir = self.root.join("runs");
         std::fs::create_dir_all(&dir)
             .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-        let text = serde_json::to_string_pretty(record).map_err(|e| e.to_string())?;
+        let mut value = serde_json::to_value(record).map_err(|e| e.to_string())?;
+        if let Some(o) = value.as_object_mut() {
+            o.insert("checksum".into(), checksum(record).into());
+        }
+        let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
         let path = dir.join(format!("{}.json", record.hash));
         write_atomic(&path, text.as_bytes())
             .map_err(|e| format!("cannot write {}: {e}", path.display()))
@@ -253,6 +314,28 @@ mod tests {
         store.put(&rec).expect("put");
         let back = store.get("h").expect("get");
         assert_eq!(back, rec, "bit-exact round trip");
+        // Issue 16: a response changed by hand (×1.5) is caught by the checksum.
+        let path = root.join("runs/h.json");
+        let text = std::fs::read_to_string(&path).expect("read");
+        let y = values[1].to_string();
+        let tampered = text.replacen(&y, &(values[1] * 1.5).to_string(), 1);
+        assert_ne!(tampered, text);
+        std::fs::write(&path, &tampered).expect("tamper");
+        assert!(
+            matches!(store.lookup("h"), Lookup::Untrusted(ref w) if w.contains("checksum")),
+            "{:?}",
+            store.lookup("h")
+        );
+        assert!(store.get("h").is_none());
+        // A record stored under another run's hash is not that run.
+        std::fs::write(root.join("runs/g.json"), &text).expect("copy");
+        assert!(matches!(store.lookup("g"), Lookup::Untrusted(_)));
+        // A record of before the checksum is read as it was.
+        let mut old: serde_json::Value = serde_json::from_str(&text).expect("json");
+        old.as_object_mut().expect("object").remove("checksum");
+        std::fs::write(&path, old.to_string()).expect("old");
+        assert_eq!(store.lookup("h"), Lookup::Found(rec.clone()));
+        store.put(&rec).expect("put");
         store.forget("h").expect("forget");
         assert!(store.get("h").is_none());
         let _ = std::fs::remove_dir_all(root);

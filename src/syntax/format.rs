@@ -41,6 +41,8 @@ impl std::fmt::Display for FormatError {
 
 /// Format a whole spec.
 pub fn format(source: &str) -> Result<String, FormatError> {
+    // A byte-order mark is dropped: calib writes UTF-8 without one.
+    let source = source.strip_prefix(super::BOM).unwrap_or(source);
     let (_, diags) = super::parse(source);
     if diags.has_errors() {
         return Err(FormatError::Syntax(diags));

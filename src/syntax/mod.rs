@@ -39,9 +39,26 @@ pub const UNIT_ATOMS: &[&str] = &[
 pub fn parse(source: &str) -> (File, Diagnostics) {
     let mut file = File::default();
     let mut diags = Diagnostics::new();
-    let mut pos = skip_trivia(source, 0);
+    // A byte-order mark is no content: editors on some systems write one.
+    let mut pos = skip_trivia(
+        source,
+        if source.starts_with(BOM) {
+            BOM.len()
+        } else {
+            0
+        },
+    );
+    // The parser recurses once per bracket: a file nested deeper than any spec needs is
+    // cut where it goes too deep, before the parser can run out of stack.
+    let deep = nesting_cut(source, 0, false).is_some();
     while pos < source.len() {
-        match CalibParser::parse(Rule::top, &source[pos..]) {
+        let cut = if deep {
+            nesting_cut(source, pos, true)
+        } else {
+            None
+        };
+        let text = &source[pos..cut.unwrap_or(source.len())];
+        match CalibParser::parse(Rule::top, text) {
             Ok(mut pairs) => {
                 let Some(top) = pairs.next() else { break };
                 let end = pos + top.as_span().end();
@@ -51,7 +68,17 @@ pub fn parse(source: &str) -> (File, Diagnostics) {
                 pos = skip_trivia(source, end);
             }
             Err(e) => {
-                diags.push(syntax_error(source, pos, &e));
+                let at_cut = match e.location {
+                    pest::error::InputLocation::Pos(p) => p,
+                    pest::error::InputLocation::Span((p, _)) => p,
+                } >= text.len();
+                match cut {
+                    Some(q) if at_cut => {
+                        diags.push(too_deep(q));
+                        pos = q;
+                    }
+                    _ => diags.push(syntax_error(source, pos, &e)),
+                }
                 if let Some(b) = broken_item(&source[pos..]) {
                     file.broken.push(b);
                 }
@@ -60,6 +87,61 @@ pub fn parse(source: &str) -> (File, Diagnostics) {
         }
     }
     (file, diags)
+}
+
+/// The UTF-8 byte-order mark.
+pub const BOM: &str = "\u{feff}";
+
+/// The deepest nesting of brackets (`(`, `[`, `{` together) a file may have. Specs need
+/// about 5; the parser's stack holds some thousands.
+pub const MAX_NESTING: usize = 256;
+
+/// The offset of the first bracket after `from` that opens level [`MAX_NESTING`] + 1,
+/// counting from zero at `from` (strings and comments skipped, a stray closer ignored).
+/// With `one_item`, the scan stops when a `}` closes back to level 0: an item ends there.
+fn nesting_cut(s: &str, from: usize, one_item: bool) -> Option<usize> {
+    let b = s.as_bytes();
+    let (mut depth, mut i) = (0usize, from);
+    while i < b.len() {
+        match b[i] {
+            b'"' => {
+                i += 1;
+                while i < b.len() && !matches!(b[i], b'"' | b'\n') {
+                    i += if b[i] == b'\\' { 2 } else { 1 };
+                }
+            }
+            b'#' => {
+                while i < b.len() && b[i] != b'\n' {
+                    i += 1;
+                }
+            }
+            b'(' | b'[' | b'{' => {
+                depth += 1;
+                if depth > MAX_NESTING {
+                    return Some(i);
+                }
+            }
+            c @ (b')' | b']' | b'}') => {
+                depth = depth.saturating_sub(1);
+                if one_item && depth == 0 && c == b'}' {
+                    return None;
+                }
+            }
+            _ => {}
+        }
+        i += 1;
+    }
+    None
+}
+
+fn too_deep(at: usize) -> Diagnostic {
+    Diagnostic::new(
+        Code::TooDeep,
+        Span::new(at, at + 1),
+        format!("brackets nested more than {MAX_NESTING} deep"),
+    )
+    .label("one level too deep")
+    .help("a spec needs a few levels of `(`, `[` and `{`: is a closing bracket missing, or was the file generated wrongly?")
 }
 
 /// Skip whitespace and `#` comments.
