@@ -28,6 +28,7 @@ macro_rules! codes {
 codes! {
     Syntax = "E0001", Error, "syntax error";
     UnknownUnit = "E0002", Error, "unknown unit";
+    TooDeep = "E0003", Error, "brackets nested too deep";
     UnknownName = "E0101", Error, "unknown name";
     Duplicate = "E0102", Error, "duplicate definition";
     UnknownProperty = "E0103", Error, "unknown property";
@@ -58,6 +59,8 @@ codes! {
     FileNotFound = "E0801", Error, "file not found";
     MeasureFile = "E0802", Error, "malformed measurement file";
     SizeTable = "E0803", Error, "malformed size table";
+    MeasureRowRepeated = "W0804", Warning, "measurement row repeated";
+    MeasureConflict = "E0805", Error, "two values for one measurement";
     LiggghtsNoJkr = "E0901", Error, "LIGGGHTS has no JKR cohesion";
     LiggghtsUnsupported = "E0902", Error, "feature the LIGGGHTS backend cannot translate";
 }
