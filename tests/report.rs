@@ -119,6 +119,235 @@ fn parse_equation(line: &str) -> Vec<(String, f64)> {
     terms
 }
 
+/// The boxes (x0, y0, x1, y1; pixels) of an SVG's `<text>` labels as a browser lays them
+/// out, estimated: 0.55 em a character (DejaVu Sans and Arial average about 0.5 for
+/// lower case, 0.55 for digits), ascent 0.76 em and descent 0.24 em about the baseline,
+/// which `dy` moves (plotters writes 0.76em, 0.5ex = 0.25 em or −0.5ex); `text-anchor`
+/// and `rotate(a, x, y)` applied.
+fn text_boxes(svg: &str) -> Vec<(String, [f64; 4])> {
+    let mut out = Vec::new();
+    for part in svg.split("<text ").skip(1) {
+        let Some((head, rest)) = part.split_once('>') else {
+            continue;
+        };
+        let head = format!(" {head}");
+        let head = head.as_str();
+        let text = rest.split("</text>").next().unwrap_or("").trim();
+        if text.is_empty() {
+            continue;
+        }
+        let get = |k: &str| -> Option<String> {
+            let key = format!("{k}=\"");
+            let i = head.find(&key)? + key.len();
+            Some(head[i..].split('"').next()?.to_string())
+        };
+        let (Some(x), Some(y), Some(size)) =
+            (attr(head, "x"), attr(head, "y"), attr(head, "font-size"))
+        else {
+            continue;
+        };
+        let w = 0.55 * size * text.chars().count() as f64;
+        let base = match get("dy").as_deref() {
+            Some("0.76em") => 0.76 * size,
+            Some("0.5ex") => 0.25 * size,
+            Some("-0.5ex") => -0.25 * size,
+            _ => 0.0,
+        };
+        let (top, bottom) = (base - 0.76 * size, base + 0.24 * size);
+        let left = match get("text-anchor").as_deref() {
+            Some("middle") => -w / 2.0,
+            Some("end") => -w,
+            _ => 0.0,
+        };
+        let theta = get("transform")
+            .and_then(|t| {
+                t.strip_prefix("rotate(")?
+                    .split(',')
+                    .next()?
+                    .trim()
+                    .parse::<f64>()
+                    .ok()
+            })
+            .unwrap_or(0.0)
+            .to_radians();
+        let (c, s) = (theta.cos(), theta.sin());
+        let corners = [
+            (left, top),
+            (left + w, top),
+            (left, bottom),
+            (left + w, bottom),
+        ]
+        .map(|(dx, dy)| (x + dx * c - dy * s, y + dx * s + dy * c));
+        let b = corners.iter().fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |b, p| [b[0].min(p.0), b[1].min(p.1), b[2].max(p.0), b[3].max(p.1)],
+        );
+        out.push((text.to_string(), b));
+    }
+    out
+}
+
+/// Pairs of labels of an SVG whose boxes overlap by more than a pixel each way.
+fn text_overlaps(svg: &str) -> Vec<String> {
+    let b = text_boxes(svg);
+    let mut bad = Vec::new();
+    for (i, (ta, a)) in b.iter().enumerate() {
+        for (tb, q) in &b[i + 1..] {
+            if a[0] + 1.0 < q[2] && q[0] + 1.0 < a[2] && a[1] + 1.0 < q[3] && q[1] + 1.0 < a[3] {
+                bad.push(format!("`{ta}` {a:?} and `{tb}` {q:?}"));
+            }
+        }
+    }
+    bad
+}
+
+/// Every plot report.md links and report.html captions exists; no label of any plot
+/// under plots/ overlaps another.
+fn check_plots_and_labels(out: &Path) {
+    let md = read(&out.join("report.md"));
+    let html = read(&out.join("report.html"));
+    let mut linked = 0;
+    for part in md.split("](").skip(1) {
+        let file = part.split(')').next().unwrap_or("");
+        if file.starts_with("plots/") {
+            assert!(
+                out.join(file).is_file(),
+                "report.md links {file}, which is missing"
+            );
+            assert!(
+                html.contains(&format!("({file})</figcaption>")),
+                "report.html has no figure {file}"
+            );
+            linked += 1;
+        }
+    }
+    let files: Vec<PathBuf> = std::fs::read_dir(out.join("plots"))
+        .expect("plots/")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(linked, files.len(), "every plot written is in the report");
+    for f in &files {
+        let svg = read(f);
+        let boxes = text_boxes(&svg);
+        assert!(!boxes.is_empty(), "{}: no labels found", f.display());
+        let bad = text_overlaps(&svg);
+        assert!(bad.is_empty(), "{}: labels overlap: {bad:#?}", f.display());
+    }
+}
+
+/// The overlap test finds an overlap it should: two labels at one place.
+#[test]
+fn overlapping_labels_are_found() {
+    let svg = r#"<svg><text x="10" y="10" dy="0.76em" text-anchor="start" font-size="14">label one</text><text x="40" y="12" dy="0.76em" text-anchor="start" font-size="14">two</text><text x="10" y="40" dy="0.76em" text-anchor="start" font-size="14">apart</text></svg>"#;
+    let bad = text_overlaps(svg);
+    assert_eq!(bad.len(), 1, "{bad:?}");
+    assert!(bad[0].contains("label one") && bad[0].contains("two"));
+    // Rotated by 270° about its anchor, a long label runs upwards, clear of one beside it.
+    let svg = r#"<svg><text x="100" y="100" dy="0.76em" text-anchor="middle" font-size="14" transform="rotate(270, 100, 100)">a long axis title</text><text x="130" y="95" dy="0.76em" text-anchor="start" font-size="14">tick</text></svg>"#;
+    assert!(text_overlaps(svg).is_empty());
+}
+
+/// report.json's influence measures of the replay's reduced surface model (eq. 13's terms)
+/// against statsmodels' OLSInfluence on Table 5 (tests/data/table5_influence_statsmodels.csv,
+/// tools/statsmodels-influence.py), run by run (matched on the factor values and the
+/// response), to 1e-9; and the normal plot's numbers are those residuals, in order.
+fn diagnostics_match_statsmodels(out: &Path) {
+    let json: serde_json::Value =
+        serde_json::from_str(&read(&out.join("report.json"))).expect("report.json");
+    let surface = json["stages"]
+        .as_array()
+        .expect("stages")
+        .iter()
+        .find(|s| s["kind"] == "surface")
+        .expect("a surface stage");
+    let table5 = read(&root().join("tests/data/table5_bbd_runs.csv"));
+    let t5: Vec<Vec<f64>> = table5
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .skip(1)
+                .map(|v| v.parse().expect("number"))
+                .collect()
+        })
+        .collect();
+    let reference = read(&root().join("tests/data/table5_influence_statsmodels.csv"));
+    let sm: Vec<Vec<f64>> = reference
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("reduced,"))
+        .map(|l| {
+            l.split(',')
+                .skip(1)
+                .map(|v| v.parse().expect("number"))
+                .collect()
+        })
+        .collect();
+    let design = surface["design"].as_array().expect("design");
+    let runs = surface["reduced"]["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 29);
+    let mut used = [false; 29];
+    for (d, r) in design.iter().zip(runs) {
+        let nat: Vec<f64> = d["natural"]
+            .as_array()
+            .expect("natural")
+            .iter()
+            .map(|v| v.as_f64().expect("x"))
+            .collect();
+        let y = d["response"].as_f64().expect("y");
+        let k = (0..29)
+            .find(|&k| {
+                !used[k]
+                    && (0..4).all(|j| (t5[k][j] - nat[j]).abs() < 1e-9)
+                    && (t5[k][4] - y).abs() < 1e-9
+            })
+            .expect("the run is a row of Table 5");
+        used[k] = true;
+        let row = &sm[k];
+        assert_eq!(row[0] as usize, k + 1);
+        for (key, col) in [
+            ("leverage", 1),
+            ("student_int", 2),
+            ("student_ext", 3),
+            ("cooks", 4),
+            ("dffits", 5),
+        ] {
+            let got = r[key].as_f64().expect(key);
+            assert!(
+                (got - row[col]).abs() <= 1e-9,
+                "Table 5 run {}: {key} {got} vs statsmodels {}",
+                k + 1,
+                row[col]
+            );
+        }
+    }
+    let d = json["diagnostics"]
+        .as_array()
+        .expect("diagnostics")
+        .iter()
+        .find(|d| d["stage"] == "surface")
+        .expect("surface diagnostics");
+    let normal: Vec<f64> = d["normal"]
+        .as_array()
+        .expect("normal")
+        .iter()
+        .map(|p| p["student_ext"].as_f64().expect("t"))
+        .collect();
+    let mut ext: Vec<f64> = runs
+        .iter()
+        .map(|r| r["student_ext"].as_f64().expect("t"))
+        .collect();
+    ext.sort_by(f64::total_cmp);
+    assert_eq!(normal, ext, "the normal plot shows the sorted residuals");
+    assert_eq!(d["student_limit"].as_f64(), Some(3.5));
+}
+
 #[test]
 fn replay_writes_html_and_plots() {
     let dir = tmpdir("replay");
@@ -227,6 +456,20 @@ fn replay_writes_html_and_plots() {
             .1;
         assert!((got - v).abs() <= tol + 5e-5, "eq. 13 {term}: {got} vs {v}");
     }
+    check_plots_and_labels(&out);
+    for f in [
+        "normal_probability.svg",
+        "residuals_vs_run.svg",
+        "cooks_distance.svg",
+        "leverage.svg",
+        "dffits.svg",
+        "box_cox.svg",
+        "perturbation.svg",
+        "one_factor_x1.svg",
+    ] {
+        assert!(plots.iter().any(|p| p == f), "{f} missing from {plots:?}");
+    }
+    diagnostics_match_statsmodels(&out);
     // Self-contained: no script, no external resource, no link.
     for bad in ["<script", "<link", "src=", "href=", "@import", "url("] {
         assert!(!html.contains(bad), "report.html contains {bad}");
@@ -308,6 +551,7 @@ fn verification_reports_its_prediction_interval() {
     // Escaped, never markup.
     assert!(html.contains("verify &lt;b&gt;bold&lt;/b&gt; &amp; co"));
     assert!(!html.contains("<b>bold"));
+    check_plots_and_labels(&out);
     let svg = read(&out.join("plots/verify.svg"));
     check_svg("verify.svg", &svg);
     assert!(svg.contains("95 % prediction interval"));

@@ -17,6 +17,9 @@ pub struct Progress {
     mode: Mode,
     bar: Mutex<Option<ProgressBar>>,
     clocks: Clocks,
+    /// Runs of the current stage reported finished, for plain lines: runs finish in
+    /// any order, the count printed only grows.
+    finished: Mutex<usize>,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -38,6 +41,7 @@ impl Progress {
             mode,
             bar: Mutex::new(None),
             clocks: Arc::default(),
+            finished: Mutex::new(0),
         }
     }
 
@@ -53,7 +57,7 @@ impl Progress {
     pub fn event(&self, e: Event) {
         match self.mode {
             Mode::Quiet => {}
-            Mode::Lines => lines(e),
+            Mode::Lines => self.lines(e),
             Mode::Bars => self.bars(e),
         }
     }
@@ -151,25 +155,41 @@ fn style(clocks: Clocks) -> ProgressStyle {
         )
 }
 
-fn lines(e: Event) {
-    match e {
-        Event::StageStarted {
-            stage,
-            runs,
-            cached,
-        } => eprintln!("{stage}: {runs} runs ({cached} from the store)"),
-        Event::RunFinished {
-            stage,
-            done,
-            total,
-            wall_s,
-            failed,
-            ..
-        } => eprintln!(
-            "  {stage} {done}/{total}{} ({wall_s:.1} s)",
-            if failed { " failed" } else { "" }
-        ),
-        Event::Note { stage, message } => eprintln!("  {stage}: {message}"),
-        Event::RunStarted { .. } | Event::StageFinished { .. } => {}
+impl Progress {
+    fn lines(&self, e: Event) {
+        match e {
+            Event::StageStarted {
+                stage,
+                runs,
+                cached,
+            } => {
+                if let Ok(mut n) = self.finished.lock() {
+                    *n = cached;
+                }
+                eprintln!("{stage}: {runs} runs ({cached} from the store)")
+            }
+            Event::RunFinished {
+                stage,
+                hash,
+                total,
+                wall_s,
+                failed,
+                ..
+            } => {
+                // Under the lock: the count and its line go out together.
+                let Ok(mut n) = self.finished.lock() else {
+                    return;
+                };
+                *n += 1;
+                eprintln!(
+                    "  {stage} {}/{total} run {}{} ({wall_s:.1} s)",
+                    *n,
+                    &hash[..hash.len().min(12)],
+                    if failed { " failed" } else { "" }
+                )
+            }
+            Event::Note { stage, message } => eprintln!("  {stage}: {message}"),
+            Event::RunStarted { .. } | Event::StageFinished { .. } => {}
+        }
     }
 }

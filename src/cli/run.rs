@@ -233,7 +233,8 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let (plots, skipped) = report::plots(&campaign, &report::factor_info(&spec));
+    let info = report::factor_info(&spec);
+    let (plots, skipped) = report::plots(&campaign, &info);
     for why in &skipped {
         eprintln!("warning: plot not drawn: {why}");
     }
@@ -247,7 +248,7 @@ pub fn run(args: &Args) -> ExitCode {
             "report.html".to_string(),
             report::html(&campaign, &provenance, &plots),
         ),
-        ("runs.csv".to_string(), report::runs_csv(&campaign)),
+        ("runs.csv".to_string(), report::runs_csv(&campaign, &info)),
     ];
     files.extend(plots.iter().map(|p| (p.file.clone(), p.svg.clone())));
     for dir in [out.clone(), out.join("plots")] {

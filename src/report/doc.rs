@@ -1,6 +1,7 @@
 //! The reports' content as a small document (headings, paragraphs, tables, figures),
 //! built once from a campaign and rendered to Markdown here and to HTML in `html.rs`.
 
+use super::diagnostics::{self, ModelDiagnostics};
 use super::plots::Plot;
 use super::{f4, opt, p_value, short, Provenance};
 use crate::run::campaign::{Campaign, DesignRow, StageResult};
@@ -111,16 +112,38 @@ fn anova(out: &mut Vec<Block>, fit: &Fit) {
     }
     out.push(Block::Table(tb));
     let f = &fit.fit;
+    // An undefined statistic says why (the fit's note), never a blank.
+    let or_why = |v: Option<f64>, keys: &[&str]| {
+        v.map_or_else(
+            || {
+                fit.notes
+                    .iter()
+                    .find(|n| keys.iter().any(|k| n.contains(k)))
+                    .map_or("undefined".to_string(), |n| format!("undefined ({n})"))
+            },
+            f4,
+        )
+    };
+    let residual = ["degrees of freedom", "fits exactly"];
     out.push(para(format!(
         "Std. dev. {} · mean {} · C.V. {} % · R² {} · adjusted R² {} · predicted R² {} · adequate precision {}",
-        opt(f.std_dev),
+        or_why(f.std_dev, &residual),
         f4(f.mean),
-        opt(f.cv_percent),
-        opt(f.r2),
-        opt(f.adj_r2),
-        opt(f.pred_r2),
-        opt(f.adeq_precision)
+        or_why(f.cv_percent, &residual),
+        or_why(f.r2, &residual),
+        or_why(f.adj_r2, &residual),
+        or_why(f.pred_r2, &["predicted R²"]),
+        or_why(f.adeq_precision, &residual)
     )));
+    let notes: Vec<Vec<Inline>> = fit
+        .notes
+        .iter()
+        .filter(|n| !n.contains("predicted R²"))
+        .map(|n| vec![t(format!("Note: {n}."))])
+        .collect();
+    if !notes.is_empty() {
+        out.push(Block::List(notes));
+    }
 }
 
 fn coefficients(out: &mut Vec<Block>, fit: &Fit) {
@@ -175,11 +198,144 @@ pub(crate) fn equations(response: &str, fit: &Fit) -> Vec<String> {
             } else {
                 format!(" {}", t.term)
             };
-            let _ = write!(s, " {sign} {}{name}", f4(t.coefficient.abs()));
+            let sign = if sign.is_empty() {
+                String::new()
+            } else {
+                format!(" {sign}")
+            };
+            let _ = write!(s, "{sign} {}{name}", f4(t.coefficient.abs()));
         }
         lines.push(s);
     }
     lines
+}
+
+/// How the relative errors are defined.
+const RELATIVE_ERROR: &str = "Relative error: |y − target| / target, the distance to the measurement as a fraction of it (used to pick the best step and to pass the verification). The study's Table 4 divides by the simulated value instead, |y − target| / y; both are shown.";
+
+/// The study's relative error (its Table 4): |y − target| / y, percent.
+pub(crate) fn study_error(y: f64, target: Option<f64>) -> Option<f64> {
+    target
+        .map(|t| 100.0 * (y - t).abs() / y.abs())
+        .filter(|v| v.is_finite())
+}
+
+/// Design-Expert's diagnostics report: the influence measures of each run, with the
+/// limits the plots draw, and the Box–Cox advice.
+fn influence(out: &mut Vec<Block>, fit: &Fit, d: Option<&ModelDiagnostics>) {
+    out.push(Block::Heading(3, "Diagnostics of the reduced model".into()));
+    let mut tb = Table::new("run");
+    tb.col("actual")
+        .col("predicted")
+        .col("residual")
+        .col("leverage")
+        .col("int. studentized")
+        .col("ext. studentized")
+        .col("Cook's distance")
+        .col("DFFITS");
+    for r in &fit.runs {
+        tb.rows.push(vec![
+            r.run.to_string(),
+            f4(r.actual),
+            f4(r.predicted),
+            f4(r.residual),
+            f4(r.leverage),
+            opt(r.student_int),
+            opt(r.student_ext),
+            opt(r.cooks),
+            opt(r.dffits),
+        ]);
+    }
+    out.push(Block::Table(tb));
+    let Some(d) = d else { return };
+    let flagged: Vec<String> = fit
+        .runs
+        .iter()
+        .filter(|r| r.student_ext.is_some_and(|t| t.abs() > d.student_limit))
+        .map(|r| r.run.to_string())
+        .collect();
+    out.push(para(format!(
+        "Limits: |ext. studentized| {} ({}), leverage 2p/n = {}, Cook's distance {}, |DFFITS| 2√(p/n) = {}.",
+        f4(d.student_limit),
+        if flagged.is_empty() {
+            "no run beyond".to_string()
+        } else {
+            format!("beyond: run {}", flagged.join(", "))
+        },
+        f4(d.leverage_limit),
+        f4(d.cooks_limit),
+        f4(d.dffits_limit)
+    )));
+    out.push(para(match &d.box_cox {
+        Some(b) => format!(
+            "Box–Cox: best λ {} ({} % interval {} .. {}); the model as fitted (λ = 1) is {}.",
+            short(b.best),
+            short(100.0 * b.level),
+            short(b.ci[0]),
+            short(b.ci[1]),
+            if b.current_inside {
+                "inside it: no transform recommended"
+            } else {
+                "outside it: a power transform of the response would fit better"
+            }
+        ),
+        None => "Box–Cox: not computed (a response is not positive or the residual has no degrees of freedom).".into(),
+    }));
+}
+
+/// Every simulation of the campaign: status, size, simulated time, responses with their
+/// uncertainties. Wall time is in runs.csv only (this report must not depend on timing).
+fn runs(out: &mut Vec<Block>, c: &Campaign) {
+    if c.runs.is_empty() {
+        return;
+    }
+    out.push(Block::Heading(2, format!("Runs ({})", c.runs.len())));
+    let factors = super::run_factors(c);
+    let responses = super::run_responses(c);
+    let mut tb = Table::new("stage");
+    tb.col("run");
+    tb.numeric[1] = true;
+    for f in &factors {
+        tb.col(f.clone());
+    }
+    for (r, unit) in &responses {
+        tb.col(if unit.is_empty() {
+            r.clone()
+        } else {
+            format!("{r} ({unit})")
+        });
+    }
+    tb.col("particles").col("simulated (s)");
+    tb.header.push("status".into());
+    tb.numeric.push(false);
+    for r in &c.runs {
+        let mut row = vec![r.stage.clone(), r.run.to_string()];
+        row.extend(
+            factors
+                .iter()
+                .map(|f| r.factors.get(f).map_or(String::new(), |v| f4(*v))),
+        );
+        for (k, _) in &responses {
+            row.push(match r.responses.get(k).copied().flatten() {
+                None => String::new(),
+                Some(v) => {
+                    let (v, u) = super::with_uncertainty(v, r.uncertainties.get(k).copied());
+                    let v = super::minus(v);
+                    if u.is_empty() {
+                        v
+                    } else {
+                        format!("{v} ± {u}")
+                    }
+                }
+            });
+        }
+        row.push(r.particles.map_or("—".into(), |p| p.to_string()));
+        row.push(r.simulated_s.map_or("—".into(), f4));
+        row.push(r.status.clone());
+        tb.rows.push(row);
+    }
+    out.push(Block::Table(tb));
+    out.push(para("± is the response's standard uncertainty where its measurement gives one (the repose angle: the spread of its azimuth sectors and the flank fit's error). Particles and simulated time are those of the built-in engine's runs (— for recorded and external backends). The wall time of each run and whether it came from the store are in runs.csv; every value at full precision is in report.json."));
 }
 
 fn figures(out: &mut Vec<Block>, plots: &[Plot], stage: &str) {
@@ -192,6 +348,7 @@ fn figures(out: &mut Vec<Block>, plots: &[Plot], stage: &str) {
 
 /// The document of a campaign; `plots` are referred to by index.
 pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Block> {
+    let diag = diagnostics::diagnostics(c);
     let mut out = vec![Block::Heading(1, p.study.clone())];
     out.push(Block::Para(vec![
         t("Spec "),
@@ -259,7 +416,7 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 factors,
                 steps,
                 best_step,
-                ..
+                target,
             } => {
                 out.push(Block::Heading(2, "Steepest climb".into()));
                 let mut tb = Table::new("step");
@@ -267,15 +424,18 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                     tb.col(f.clone());
                 }
                 tb.col(format!("{response} ({unit})"))
-                    .col("relative error (%)");
+                    .col("|y − target| / target (%)")
+                    .col("|y − target| / y (%)");
                 for st in steps {
                     let mut row = vec![st.step.to_string()];
                     row.extend(st.factors.values().map(|v| f4(*v)));
                     row.push(f4(st.response));
                     row.push(opt(st.relative_error_percent));
+                    row.push(opt(study_error(st.response, *target)));
                     tb.rows.push(row);
                 }
                 out.push(Block::Table(tb));
+                out.push(para(RELATIVE_ERROR));
                 out.push(Block::Para(vec![
                     t("Best step: "),
                     Inline::Strong(best_step.to_string()),
@@ -324,6 +484,11 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 anova(&mut out, reduced);
                 coefficients(&mut out, reduced);
                 out.extend(equations(response, reduced).into_iter().map(para));
+                influence(
+                    &mut out,
+                    reduced,
+                    diag.iter().find(|d| d.stage == "surface"),
+                );
                 figures(&mut out, plots, "surface");
             }
             StageResult::Optimise {
@@ -347,7 +512,10 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                     tb.rows.push(row);
                 }
                 out.push(Block::Table(tb));
-                if let Some(d) = solution_set_dimension {
+                // The optimiser's notes already say it when it found a set.
+                if let Some(d) = solution_set_dimension
+                    .filter(|_| !notes.iter().any(|n| n.contains("-dimensional set")))
+                {
                     out.push(para(format!("The targets are met on a {d}-dimensional set of parameter points: these solutions are samples of it, not a unique optimum.")));
                 }
                 out.extend(notes.iter().map(para));
@@ -380,12 +548,13 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 )));
                 out.push(Block::Para(vec![
                     t(format!(
-                        "Mean {} {unit} (predicted {}, target {}); relative error {} % against a tolerance of {} %: ",
+                        "Mean {} {unit} (predicted {}, target {}); relative error |mean − target| / target {} % against a tolerance of {} % (the study's |mean − target| / mean: {} %): ",
                         f4(*mean),
                         opt(*predicted),
                         opt(*target),
                         opt(*relative_error_percent),
                         f4(*tolerance_percent),
+                        opt(study_error(*mean, *target)),
                     )),
                     Inline::Strong(
                         match passed {
@@ -413,8 +582,20 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 });
                 figures(&mut out, plots, "verify");
             }
+            // A stage kind this report has no section for yet: its name, and the
+            // numbers are in report.json.
+            #[allow(unreachable_patterns)]
+            other => {
+                let kind = serde_json::to_value(other)
+                    .ok()
+                    .and_then(|v| v.get("kind").and_then(|k| k.as_str().map(String::from)))
+                    .unwrap_or_else(|| "stage".into());
+                out.push(Block::Heading(2, kind));
+                out.push(para("This stage's results are in report.json."));
+            }
         }
     }
+    runs(&mut out, c);
     if let Some(why) = &c.stopped {
         out.push(Block::Heading(2, "Stopped".into()));
         out.push(para(why.clone()));

@@ -3,6 +3,8 @@
 //! inlined, one self-contained page), the SVG plots, `runs.csv`. Pure: each returns
 //! text; the CLI writes the files.
 
+pub mod diagnostics;
+mod diagplots;
 mod doc;
 mod html;
 pub mod plots;
@@ -69,6 +71,8 @@ struct Report<'a> {
     stages: &'a [StageResult],
     stopped: &'a Option<String>,
     runs: &'a [crate::run::campaign::RunRow],
+    /// Design-Expert's diagnostics of the screen's and the surface's models.
+    diagnostics: Vec<diagnostics::ModelDiagnostics>,
 }
 
 /// `report.json`.
@@ -80,73 +84,168 @@ pub fn json(c: &Campaign, p: &Provenance) -> Result<String, String> {
         stages: &c.stages,
         stopped: &c.stopped,
         runs: &c.runs,
+        diagnostics: diagnostics::diagnostics(c),
     };
     serde_json::to_string_pretty(&r)
         .map(|s| s + "\n")
         .map_err(|e| e.to_string())
 }
 
-/// `runs.csv`: one row per run.
-pub fn runs_csv(c: &Campaign) -> String {
-    let mut factors: Vec<String> = Vec::new();
-    let mut responses: Vec<String> = Vec::new();
+/// The response names of the runs, in order of first appearance, with their analysis
+/// units (from the objectives).
+pub(crate) fn run_responses(c: &Campaign) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = Vec::new();
+    for r in &c.runs {
+        for k in r.responses.keys() {
+            if !out.iter().any(|(n, _)| n == k) {
+                let unit = c
+                    .objectives
+                    .iter()
+                    .find(|o| &o.response == k && o.test == r.test)
+                    .map_or(String::new(), |o| o.unit.clone());
+                out.push((k.clone(), unit));
+            }
+        }
+    }
+    out
+}
+
+/// The stage factors of the runs, in order of first appearance.
+pub(crate) fn run_factors(c: &Campaign) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
     for r in &c.runs {
         for k in r.factors.keys() {
-            if !factors.contains(k) {
-                factors.push(k.clone());
-            }
-        }
-        for k in r.responses.keys() {
-            if !responses.contains(k) {
-                responses.push(k.clone());
+            if !out.contains(k) {
+                out.push(k.clone());
             }
         }
     }
+    out
+}
+
+/// `name (unit)`, or the name alone without a unit.
+fn with_unit(name: &str, unit: &str) -> String {
+    if unit.is_empty() {
+        name.to_string()
+    } else {
+        format!("{name} ({unit})")
+    }
+}
+
+/// A number for a CSV: `digits` significant digits, trailing zeros dropped, ASCII.
+pub(crate) fn sig(v: f64, digits: i32) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return if v.is_finite() {
+            "0".into()
+        } else {
+            String::new()
+        };
+    }
+    let e = v.abs().log10().floor() as i32;
+    let d = (digits - 1 - e).max(0) as usize;
+    let s = format!("{v:.d$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// A value to the precision its uncertainty supports: the uncertainty to 2 significant
+/// digits and the value to the same decimal place; 6 significant digits without one.
+pub(crate) fn with_uncertainty(v: f64, u: Option<f64>) -> (String, String) {
+    match u.filter(|u| *u > 0.0 && u.is_finite()) {
+        Some(u) => {
+            let place = u.log10().floor() as i32 - 1;
+            let d = (-place).max(0) as usize;
+            (format!("{v:.d$}"), format!("{u:.d$}"))
+        }
+        None => (sig(v, 6), String::new()),
+    }
+}
+
+/// `runs.csv`: one row per run, units in the header, values at their meaningful
+/// precision (a response to its uncertainty, else 6 significant digits; report.json
+/// keeps every value at full precision). Wall time and whether the store held the run
+/// are here and only here: the other reports do not depend on them.
+pub fn runs_csv(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> String {
+    let factors = run_factors(c);
+    let responses = run_responses(c);
     let mut s = String::from("stage,run,test,seed");
     for f in &factors {
-        s += &format!(",{f}");
+        let unit = info.get(f).map_or("", |i| i.unit.as_str());
+        s += &format!(",{}", csv_cell(&with_unit(f, unit)));
     }
-    for r in &responses {
-        s += &format!(",{r}");
+    for (r, unit) in &responses {
+        s += &format!(
+            ",{},{}",
+            csv_cell(&with_unit(r, unit)),
+            csv_cell(&with_unit(&format!("{r} uncertainty"), unit))
+        );
     }
-    s += ",status,cached,wall_s,hash\n";
+    s += ",particles,simulated_time (s),status,cached,wall_time (s),hash\n";
     for r in &c.runs {
         let _ = write!(s, "{},{},{},{}", r.stage, r.run, r.test, r.seed);
         for f in &factors {
             s += &format!(
                 ",{}",
-                r.factors.get(f).map_or(String::new(), |v| format!("{v}"))
+                r.factors.get(f).map_or(String::new(), |v| sig(*v, 6))
             );
         }
-        for k in &responses {
-            s += &format!(
-                ",{}",
-                r.responses
-                    .get(k)
-                    .copied()
-                    .flatten()
-                    .map_or(String::new(), |v| format!("{v}"))
-            );
+        for (k, _) in &responses {
+            let (v, u) = match r.responses.get(k).copied().flatten() {
+                Some(v) => with_uncertainty(v, r.uncertainties.get(k).copied()),
+                None => (String::new(), String::new()),
+            };
+            let _ = write!(s, ",{v},{u}");
         }
-        let status = if r.status.contains(',') {
-            format!("\"{}\"", r.status.replace('"', "'"))
-        } else {
-            r.status.clone()
-        };
-        let _ = writeln!(s, ",{status},{},{:.3},{}", r.cached, r.wall_s, r.hash);
+        let _ = writeln!(
+            s,
+            ",{},{},{},{},{:.3},{}",
+            r.particles.map_or(String::new(), |p| p.to_string()),
+            r.simulated_s.map_or(String::new(), |t| sig(t, 6)),
+            csv_cell(&r.status),
+            r.cached,
+            r.wall_s,
+            r.hash
+        );
     }
     s
 }
 
-/// Four significant digits (scientific outside 1e-3 .. 1e4).
-pub(crate) fn f4(v: f64) -> String {
-    if v == 0.0 {
-        "0".into()
-    } else if v.abs() >= 1e4 || v.abs() < 1e-3 {
-        format!("{v:.4e}")
+/// A CSV cell, quoted when it holds a comma or a quote.
+fn csv_cell(v: &str) -> String {
+    if v.contains([',', '"', '\n']) {
+        format!("\"{}\"", v.replace('"', "\"\"").replace('\n', " "))
     } else {
-        let d = (4 - (v.abs().log10().floor() as i32 + 1)).max(0) as usize;
-        format!("{v:.d$}")
+        v.to_string()
+    }
+}
+
+/// Four significant digits (scientific outside 1e-3 .. 1e4), negative numbers with the
+/// typographic minus sign (U+2212) that the equations use. The number of decimals
+/// follows the value rounded to four digits: 0.99999 is "1.000", as 1.0 is.
+pub(crate) fn f4(v: f64) -> String {
+    let s = if v == 0.0 {
+        "0".to_string()
+    } else if v.abs() >= 1e4 || v.abs() < 1e-3 {
+        format!("{v:.3e}")
+    } else {
+        let digits = |x: f64| (4 - (x.abs().log10().floor() as i32 + 1)).max(0);
+        let d = digits(v);
+        let rounded: f64 = format!("{v:.*}", d as usize).parse().unwrap_or(v);
+        let d = if rounded != 0.0 { digits(rounded) } else { d };
+        format!("{v:.*}", d as usize)
+    };
+    minus(s)
+}
+
+/// Text of a number with U+2212 for the ASCII minus (also in an exponent).
+pub(crate) fn minus(s: String) -> String {
+    if s.contains('-') {
+        s.replace('-', "\u{2212}")
+    } else {
+        s
     }
 }
 
@@ -159,7 +258,7 @@ pub(crate) fn short(v: f64) -> String {
     if s.len() > 8 {
         f4(v)
     } else {
-        s
+        minus(s)
     }
 }
 

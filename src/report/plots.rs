@@ -9,7 +9,7 @@
 //! Every value is checked before it is drawn: a non-finite number is left out, and a
 //! plot with nothing finite to show is not made. No NaN reaches an SVG.
 
-use super::{f4, short, FactorInfo};
+use super::{diagplots, f4, short, FactorInfo};
 use crate::run::campaign::{Campaign, DesignRow, StageResult};
 use crate::stats::{self, dist::t_quantile_upper, Fit};
 use indexmap::IndexMap;
@@ -28,14 +28,14 @@ pub struct Plot {
     pub svg: String,
 }
 
-type Res<T> = Result<T, Box<dyn std::error::Error>>;
+pub(crate) type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 const W: u32 = 760;
 const H: u32 = 480;
 const FONT: &str = "sans-serif";
-const BAR: RGBColor = RGBColor(70, 110, 170);
-const SIG: RGBColor = RGBColor(200, 80, 40);
-const GREY: RGBColor = RGBColor(120, 120, 120);
+pub(crate) const BAR: RGBColor = RGBColor(70, 110, 170);
+pub(crate) const SIG: RGBColor = RGBColor(200, 80, 40);
+pub(crate) const GREY: RGBColor = RGBColor(120, 120, 120);
 
 /// The plots of a campaign, in stage order, and the plots that could not be drawn
 /// (nothing finite to show, no t values), each as "file: why".
@@ -50,6 +50,7 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
             .map(|s| (factors.clone(), s.coded.clone())),
         _ => None,
     });
+    let diag = super::diagnostics::diagnostics(c);
     let mut push = |file: String, title: String, stage: &'static str, svg: Res<String>| match svg {
         Ok(svg) if !svg.contains("NaN") => out.push(Plot {
             file,
@@ -64,7 +65,7 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
         match st {
             StageResult::Screen { fit, alpha, .. } => push(
                 "plots/pareto.svg".into(),
-                "Pareto chart of the standardised screening effects".into(),
+                "Pareto chart of the standardised screening effects (orange positive, blue negative)".into(),
                 "screen",
                 pareto(fit, *alpha),
             ),
@@ -108,7 +109,13 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
                     "the centre"
                 };
                 let label = format!("{response} ({unit})");
-                for (i, j) in significant_interactions(reduced, *alpha) {
+                // The significant interactions' slices; without one, those of the
+                // significant main effects (Design-Expert's contour of the main effects).
+                let mut pairs = significant_interactions(reduced, *alpha);
+                if pairs.is_empty() {
+                    pairs = main_effect_pairs(reduced, *alpha);
+                }
+                for (i, j) in pairs {
                     let (a, b) = (&factors[i], &factors[j]);
                     let slice = Slice {
                         response: &label,
@@ -148,12 +155,40 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
                     "surface",
                     residuals(reduced, &label, unit, false),
                 );
-                push(
-                    "plots/residuals_vs_run.svg".into(),
-                    "Residuals vs run order (reduced model)".into(),
-                    "surface",
-                    residuals(reduced, &label, unit, true),
-                );
+                if let Some(d) = diag.iter().find(|d| d.stage == "surface") {
+                    push(
+                        "plots/normal_probability.svg".into(),
+                        "Normal probability plot of the externally studentized residuals (reduced model)".into(),
+                        "surface",
+                        diagplots::normal_plot(d),
+                    );
+                    for (stem, title, svg) in diagplots::influence(reduced, d) {
+                        push(format!("plots/{stem}.svg"), title, "surface", svg);
+                    }
+                    push(
+                        "plots/box_cox.svg".into(),
+                        "Box–Cox plot: residual sum of squares of the model refitted to power transforms of the response".into(),
+                        "surface",
+                        match &d.box_cox {
+                            Some(b) => diagplots::box_cox(b),
+                            None => Err("a response is not positive or the residual has no degrees of freedom".into()),
+                        },
+                    );
+                    push(
+                        "plots/perturbation.svg".into(),
+                        format!("Perturbation: each factor moved from {held}, the others held"),
+                        "surface",
+                        diagplots::perturbation(&d.traces, &label, held),
+                    );
+                    for t in &d.traces {
+                        push(
+                            format!("plots/one_factor_{}.svg", t.factor),
+                            format!("One-factor plot of {} with the 95 % confidence band, the others at {held}", t.factor),
+                            "surface",
+                            diagplots::one_factor(t, &axis_label(&t.factor, info), &label, held),
+                        );
+                    }
+                }
             }
             StageResult::Verify {
                 response,
@@ -182,7 +217,7 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
                     interval: *prediction_interval,
                 }),
             ),
-            StageResult::Optimise { .. } => {}
+            _ => {}
         }
     }
     (out, skipped)
@@ -219,9 +254,34 @@ fn significant_interactions(fit: &Fit, alpha: f64) -> Vec<(usize, usize)> {
         .collect()
 }
 
+/// Pairs of the significant main effects (p < alpha), most significant first; at most 3.
+fn main_effect_pairs(fit: &Fit, alpha: f64) -> Vec<(usize, usize)> {
+    let mut mains: Vec<(usize, f64)> = fit
+        .model
+        .terms
+        .iter()
+        .zip(&fit.coefficients[1..])
+        .filter_map(|(t, c)| {
+            let p = c.p.filter(|p| *p < alpha)?;
+            let k = (0..t.powers.len()).find(|&k| t.powers[k] == 1)?;
+            (t.degree() == 1).then_some((k, p))
+        })
+        .collect();
+    mains.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let mut pairs = Vec::new();
+    for a in 0..mains.len() {
+        for b in a + 1..mains.len() {
+            let (i, j) = (mains[a].0.min(mains[b].0), mains[a].0.max(mains[b].0));
+            pairs.push((i, j));
+        }
+    }
+    pairs.truncate(3);
+    pairs
+}
+
 /// A range around finite values with 5 % padding (± 1 when they are all equal);
 /// `None` when none is finite.
-fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
+pub(crate) fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
     let (lo, hi) = values
         .into_iter()
         .filter(|v| v.is_finite())
@@ -239,7 +299,7 @@ fn span(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
     Some((lo - pad, hi + pad))
 }
 
-fn svg_of(draw: impl FnOnce(DrawingArea<SVGBackend, Shift>) -> Res<()>) -> Res<String> {
+pub(crate) fn svg_of(draw: impl FnOnce(DrawingArea<SVGBackend, Shift>) -> Res<()>) -> Res<String> {
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, (W, H)).into_drawing_area();
@@ -251,7 +311,7 @@ fn svg_of(draw: impl FnOnce(DrawingArea<SVGBackend, Shift>) -> Res<()>) -> Res<S
 }
 
 /// The mesh as every plot styles it: faint major grid lines, no minor ones.
-fn styled<'m, 'a, 'b, X: Ranged, Y: Ranged>(
+pub(crate) fn styled<'m, 'a, 'b, X: Ranged, Y: Ranged>(
     m: &'m mut plotters::chart::MeshStyle<'a, 'b, X, Y, SVGBackend<'a>>,
 ) -> &'m mut plotters::chart::MeshStyle<'a, 'b, X, Y, SVGBackend<'a>> {
     m.light_line_style(TRANSPARENT)
@@ -261,7 +321,7 @@ fn styled<'m, 'a, 'b, X: Ranged, Y: Ranged>(
 }
 
 /// The legend box at `pos`.
-fn legend<'a, CT: CoordTranslate>(
+pub(crate) fn legend<'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, SVGBackend<'a>, CT>,
     pos: SeriesLabelPosition,
 ) -> Res<()> {
@@ -276,7 +336,7 @@ fn legend<'a, CT: CoordTranslate>(
 }
 
 /// A chart with a caption and room for tick labels and axis titles.
-fn builder<'a, 'b>(
+pub(crate) fn builder<'a, 'b>(
     root: &'a DrawingArea<SVGBackend<'b>, Shift>,
     caption: &str,
 ) -> ChartBuilder<'a, 'b, SVGBackend<'b>> {
@@ -288,16 +348,16 @@ fn builder<'a, 'b>(
     b
 }
 
-fn tick(v: &f64) -> String {
+pub(crate) fn tick(v: &f64) -> String {
     short(*v)
 }
 
 fn pareto(fit: &Fit, alpha: f64) -> Res<String> {
-    let mut effects: Vec<(String, f64)> = fit.coefficients[1..]
+    let mut effects: Vec<(String, f64, bool)> = fit.coefficients[1..]
         .iter()
         .filter_map(|c| {
             c.t.filter(|t| t.is_finite())
-                .map(|t| (c.term.clone(), t.abs()))
+                .map(|t| (c.term.clone(), t.abs(), t >= 0.0))
         })
         .collect();
     if effects.is_empty() {
@@ -352,16 +412,17 @@ fn pareto(fit: &Fit, alpha: f64) -> Res<String> {
             r.set_margin(0, 0, 6, 6);
             r
         };
-        let above = |t: f64| t_crit.is_some_and(|c| t > c);
-        for (sig, colour, label) in [
-            (true, SIG, "significant (|t| above the line)"),
-            (false, BAR, "not significant"),
+        // Design-Expert's colours: orange a positive effect, blue a negative one; the
+        // significant ones stand above the t-critical line.
+        for (positive, colour, label) in [
+            (true, SIG, "positive effect"),
+            (false, BAR, "negative effect"),
         ] {
             let bars: Vec<_> = effects
                 .iter()
                 .enumerate()
-                .filter(|(_, (_, t))| above(*t) == sig)
-                .map(|(i, (_, t))| bar(i, *t, colour))
+                .filter(|(_, (_, _, p))| *p == positive)
+                .map(|(i, (_, t, _))| bar(i, *t, colour))
                 .collect();
             if !bars.is_empty() {
                 chart.draw_series(bars)?.label(label).legend(move |(x, y)| {
@@ -737,6 +798,17 @@ impl Bands {
     }
 }
 
+/// The width in pixels a sans-serif text of `size` px takes, estimated generously
+/// (0.6 em a character): what the label placement and the overlap test assume.
+pub(crate) fn text_width(text: &str, size: i32) -> i32 {
+    (text.chars().count() as f64 * 0.6 * size as f64).ceil() as i32
+}
+
+/// Whether two boxes [x0, y0, x1, y1] overlap.
+pub(crate) fn overlaps(a: &[i32; 4], b: &[i32; 4]) -> bool {
+    a[0] < b[2] && b[0] < a[2] && a[1] < b[3] && b[1] < a[3]
+}
+
 /// The held point in natural units of the slice's two factors, when finite.
 fn optimum_at(s: &Slice) -> Option<(f64, f64)> {
     let (i, j) = s.ij;
@@ -777,10 +849,17 @@ fn contour(fit: &Fit, c: &Slice) -> Res<String> {
                 while end < N && bands.of(centre(end)) == b {
                     end += 1;
                 }
+                // Each cell reaches OVER grid units into the next one (drawn later,
+                // over it): no hairline gaps between cells where the background would
+                // show through as stripes.
+                const OVER: f64 = 0.6;
                 cells.push(Rectangle::new(
                     [
                         (node(start as f64, &ri), node(r as f64, &rj)),
-                        (node(end as f64, &ri), node((r + 1) as f64, &rj)),
+                        (
+                            node((end as f64 + OVER).min(N as f64), &ri),
+                            node((r as f64 + 1.0 + OVER).min(N as f64), &rj),
+                        ),
                     ],
                     bands.colour(b).filled(),
                 ));
@@ -788,16 +867,82 @@ fn contour(fit: &Fit, c: &Slice) -> Res<String> {
             }
         }
         chart.draw_series(cells)?;
+        // Boxes (pixels) taken by labels: the optimum's first, then each level's.
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        let mut taken: Vec<[i32; 4]> = Vec::new();
+        let optimum = optimum_at(c).map(|p| {
+            let (x, y) = chart.backend_coord(&p);
+            let width = text_width("optimum", 14);
+            // Right of the marker, or left of it near the right edge.
+            let right = x + 10 + width < px.end;
+            let b = if right {
+                [x + 8, y - 24, x + 12 + width, y - 6]
+            } else {
+                [x - 12 - width, y - 24, x - 8, y - 6]
+            };
+            taken.push(b);
+            taken.push([x - 8, y - 8, x + 8, y + 8]);
+            (p, right)
+        });
+        let mut labels = Vec::new();
         for l in &bands.0 {
             for line in chain(crossings(&coarse, *l)) {
                 let k = STRIDE as f64;
+                let pts: Vec<(f64, f64)> = line
+                    .iter()
+                    .map(|(col, row)| (node(k * col, &ri), node(k * row, &rj)))
+                    .collect();
                 chart.draw_series([PathElement::new(
-                    line.iter()
-                        .map(|(col, row)| (node(k * col, &ri), node(k * row, &rj)))
-                        .collect::<Vec<_>>(),
+                    pts.clone(),
                     BLACK.mix(0.55).stroke_width(1),
                 )])?;
+                // The level's value on the line, at the first point from its middle
+                // outwards where the label fits inside the plot and clear of others.
+                let text = short(*l);
+                let (w, h) = (text_width(&text, 12), 12);
+                let mid = pts.len() / 2;
+                let order = (0..pts.len()).map(|d| {
+                    if d % 2 == 0 {
+                        mid + d / 2
+                    } else {
+                        mid.wrapping_sub(d / 2 + 1)
+                    }
+                });
+                for i in order.filter(|i| *i < pts.len()) {
+                    let (x, y) = chart.backend_coord(&pts[i]);
+                    let b = [x - w / 2 - 2, y - h / 2 - 1, x + w / 2 + 2, y + h / 2 + 1];
+                    let inside = b[0] > px.start + 2
+                        && b[2] < px.end - 2
+                        && b[1] > py.start + 2
+                        && b[3] < py.end - 2;
+                    if pts.len() >= 4 && inside && !taken.iter().any(|t| overlaps(t, &b)) {
+                        taken.push(b);
+                        labels.push((text.clone(), pts[i]));
+                        break;
+                    }
+                }
             }
+        }
+        let ink = |p: (f64, f64)| {
+            let mut x = c.at.to_vec();
+            let (i, j) = c.ij;
+            x[i] = (p.0 - ri.center()) / ri.half();
+            x[j] = (p.1 - rj.center()) / rj.half();
+            // White on the dark lower bands, black on the light upper ones.
+            if 2 * bands.of(stats::predict(fit, &x)) + 1 < bands.count() {
+                WHITE
+            } else {
+                BLACK
+            }
+        };
+        for (text, p) in labels {
+            chart.draw_series([Text::new(
+                text,
+                p,
+                TextStyle::from((FONT, 12).into_font())
+                    .color(&ink(p))
+                    .pos(Pos::new(HPos::Center, VPos::Center)),
+            )])?;
         }
         styled(&mut chart.configure_mesh())
             .disable_mesh()
@@ -808,20 +953,22 @@ fn contour(fit: &Fit, c: &Slice) -> Res<String> {
             .label_style((FONT, 14))
             .axis_desc_style((FONT, 14))
             .draw()?;
-        if let Some(p) = optimum_at(c) {
+        if let Some((p, right)) = optimum {
             chart.draw_series([Cross::new(p, 7, WHITE.stroke_width(3))])?;
             chart.draw_series([Cross::new(p, 6, RED.stroke_width(2))])?;
-            // White on the dark lower bands, black on the light upper ones.
-            let ink = if 2 * bands.of(stats::predict(fit, c.at)) + 1 < bands.count() {
-                WHITE
+            let (dx, h) = if right {
+                (10, HPos::Left)
             } else {
-                BLACK
+                (-10, HPos::Right)
             };
-            chart.draw_series([Text::new(
-                "  optimum",
-                p,
-                (FONT, 14).into_font().color(&ink),
-            )])?;
+            chart.draw_series([EmptyElement::at(p)
+                + Text::new(
+                    "optimum",
+                    (dx, -8),
+                    TextStyle::from((FONT, 14).into_font())
+                        .color(&ink(p))
+                        .pos(Pos::new(h, VPos::Bottom)),
+                )])?;
         }
         bands.legend(&right, c.response)
     })
@@ -885,7 +1032,8 @@ fn surface(fit: &Fit, s: &Slice, design: &[DesignRow]) -> Res<String> {
             nearest((ri.low, y0, rj.high), (ri.high, y0, rj.high)),
         );
         let z_tick = |v: &f64| {
-            if (v - corner.2).abs() <= 1e-9 * (rj.high - rj.low).abs() {
+            // (and the ones next to it, where they would run into the first's).
+            if (v - corner.2).abs() <= 0.15 * (rj.high - rj.low).abs() {
                 String::new()
             } else {
                 short(*v)
@@ -897,9 +1045,9 @@ fn surface(fit: &Fit, s: &Slice, design: &[DesignRow]) -> Res<String> {
             .bold_grid_style(BLACK.mix(0.12))
             .axis_panel_style(BLACK.mix(0.04))
             .label_style((FONT, 12))
-            .x_labels(5)
+            .x_labels(4)
             .y_labels(6)
-            .z_labels(5)
+            .z_labels(4)
             .x_formatter(&tick)
             .y_formatter(&tick)
             .z_formatter(&z_tick)

@@ -36,6 +36,13 @@ pub struct RunRow {
     pub factors: IndexMap<String, f64>,
     /// Response values in analysis units (`None` when the run failed).
     pub responses: IndexMap<String, Option<f64>>,
+    /// Standard uncertainty of each response where the response function gives one
+    /// (the repose angle's), analysis units.
+    pub uncertainties: IndexMap<String, f64>,
+    /// Particles at the end and simulated time, s (`None` for backends that do not
+    /// simulate here: recorded, external, or a failed run).
+    pub particles: Option<usize>,
+    pub simulated_s: Option<f64>,
     pub status: String,
     /// Not in report.json, which must not depend on what the store held or on timing.
     #[serde(skip)]
@@ -644,6 +651,24 @@ impl Ctx<'_> {
                     failures.push(format!("run {} ({}): {reason}{earlier}", pi + 1, o.label()));
                 }
                 let value = rec.response(&o.response).map(|v| v / o.si_per_unit);
+                let (particles, simulated_s, uncertainties) = match &rec.outcome {
+                    Outcome::Ok {
+                        particles,
+                        steps,
+                        simulated_s,
+                        uncertainties,
+                        ..
+                    } => (
+                        (*steps > 0).then_some(*particles),
+                        (*steps > 0).then_some(*simulated_s),
+                        uncertainties
+                            .iter()
+                            .filter(|(n, _)| *n == o.response)
+                            .map(|(n, u)| (n.clone(), u / o.si_per_unit))
+                            .collect(),
+                    ),
+                    Outcome::Failed { .. } => (None, None, IndexMap::new()),
+                };
                 if !self
                     .rows
                     .iter()
@@ -658,6 +683,9 @@ impl Ctx<'_> {
                         conditions: rec.request.conditions.clone(),
                         factors: named(&points[pi].factors, &points[pi].natural),
                         responses: std::iter::once((o.response.clone(), value)).collect(),
+                        uncertainties,
+                        particles,
+                        simulated_s,
                         status: match (&rec.outcome, retried.first()) {
                             (Outcome::Ok { .. }, None) => "ok".into(),
                             (Outcome::Ok { .. }, Some(first)) => format!("retried: {first}"),

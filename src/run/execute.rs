@@ -331,6 +331,7 @@ pub fn execute(
             particles: o.particles,
             steps: o.steps,
             simulated_s: o.simulated_s,
+            uncertainties: o.uncertainties.into_iter().collect(),
         },
         Err(e) => Outcome::Failed {
             reason: e.to_string(),
@@ -366,6 +367,7 @@ pub fn execute(
                         particles: 0,
                         steps: 0,
                         simulated_s: 0.0,
+                        uncertainties: Vec::new(),
                     },
                 }
             }
@@ -376,6 +378,7 @@ pub fn execute(
                 particles: 0,
                 steps: 0,
                 simulated_s: 0.0,
+                uncertainties: Vec::new(),
             },
             Err(reason) => Outcome::Failed { reason },
         },

@@ -79,6 +79,10 @@ pub enum Outcome {
         particles: usize,
         steps: u64,
         simulated_s: f64,
+        /// Standard uncertainties of the responses that have one, SI (absent in
+        /// records written before they were kept).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        uncertainties: Vec<(String, f64)>,
     },
     /// The run could not produce its responses (unstable, a response undefined, ...).
     Failed { reason: String },
@@ -246,6 +250,7 @@ mod tests {
                 particles: 1,
                 steps: 1,
                 simulated_s: 0.7,
+                uncertainties: vec![("y".to_string(), 0.1)],
             },
             wall_s: 1.0,
             engine: ENGINE_VERSION.into(),
