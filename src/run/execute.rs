@@ -353,6 +353,7 @@ pub fn execute(
             particles: o.particles,
             steps: o.steps,
             simulated_s: o.simulated_s,
+            uncertainties: o.uncertainties.into_iter().collect(),
         },
         Err(e) => Outcome::Failed {
             reason: e.to_string(),
@@ -388,6 +389,7 @@ pub fn execute(
                         particles: 0,
                         steps: 0,
                         simulated_s: 0.0,
+                        uncertainties: Vec::new(),
                     },
                 }
             }
@@ -398,6 +400,7 @@ pub fn execute(
                 particles: 0,
                 steps: 0,
                 simulated_s: 0.0,
+                uncertainties: Vec::new(),
             },
             Err(reason) => Outcome::Failed { reason },
         },
