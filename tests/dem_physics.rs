@@ -434,16 +434,7 @@ fn torque_free_asymmetric_body_conserves_l_and_energy() {
             ([0.0, 0.0, 1.2 * R], 0.4 * R),
         ],
     };
-    let mut s = scene(
-        interaction(0.5, 0.5, 0.0, 0.0),
-        ContactModel::default(),
-        shape,
-        vec![],
-        [0.0; 3],
-    );
-    s.run.timestep = Timestep::Absolute(2e-5);
-    s.particles = vec![place([0.0; 3], [0.0; 3], [3.0, 20.0, 7.0])];
-    let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+    let mut sim = spinning(shape, [3.0, 20.0, 7.0]);
     let b0 = sim.bodies()[0];
     let i = b0.inertia;
     assert!(
@@ -451,13 +442,7 @@ fn torque_free_asymmetric_body_conserves_l_and_energy() {
             && (i.y - i.z).abs() > 0.05 * i.max()
             && (i.x - i.z).abs() > 0.05 * i.max()
     );
-    let k0 = sim.kinetic_energy();
-    sim.run_steps(20000).unwrap();
-    let b1 = sim.bodies()[0];
-    assert!(
-        (b1.angular_momentum - b0.angular_momentum).norm() < 1e-12 * b0.angular_momentum.norm()
-    );
-    let k1 = sim.kinetic_energy();
+    let (b1, k0, k1) = spin_20000_steps(&mut sim, &b0);
     assert!((k1 / k0 - 1.0).abs() < 1e-4, "{k1} vs {k0}");
     assert!(
         (b1.angular_velocity - b0.angular_velocity).norm() > 0.1 * b0.angular_velocity.norm(),
@@ -624,5 +609,71 @@ fn rising_plate_lifts_sphere() {
         ((b.position.z - plate) / R - 1.0).abs() < 0.02,
         "{}",
         b.position.z - plate
+    );
+}
+
+/// One body of `shape` at rest, spinning at `w` rad/s, no gravity, no walls, dt = 2e-5 s.
+fn spinning(shape: Shape, w: [f64; 3]) -> Simulation {
+    let mut s = scene(
+        interaction(0.5, 0.5, 0.0, 0.0),
+        ContactModel::default(),
+        shape,
+        vec![],
+        [0.0; 3],
+    );
+    s.run.timestep = Timestep::Absolute(2e-5);
+    s.particles = vec![place([0.0; 3], [0.0; 3], w)];
+    Simulation::new(&s, &RunOptions::default()).unwrap()
+}
+
+/// Runs 20 000 steps, checks that the angular momentum is kept to 1e-12, and returns the
+/// final body and the kinetic energies before and after.
+fn spin_20000_steps(
+    sim: &mut Simulation,
+    b0: &calib::dem::BodyState,
+) -> (calib::dem::BodyState, f64, f64) {
+    let k0 = sim.kinetic_energy();
+    sim.run_steps(20000).unwrap();
+    let b1 = sim.bodies()[0];
+    assert!(
+        (b1.angular_momentum - b0.angular_momentum).norm() < 1e-12 * b0.angular_momentum.norm()
+    );
+    (b1, k0, sim.kinetic_energy())
+}
+
+/// A five-sphere rod spinning torque-free about an oblique axis (the symmetric top): its
+/// angular momentum is kept to 1e-12 and its kinetic energy to 1e-9 (the closed-form
+/// turn keeps L·a, hence the energy, to rounding; the midpoint rule before it held 1e-4),
+/// its spin about the axis is constant to 1e-9, and ω precesses about L.
+#[test]
+fn torque_free_rod_keeps_l_energy_and_axial_spin() {
+    let mut sim = spinning(Shape::cylinder(5.5 * R, 2.0 * R, 5), [30.0, 20.0, 7.0]);
+    // The first step sets ω from L with the two transverse moments' mean (the given ω
+    // was converted to L with the mass grid's moments, 7e-5 apart): compare from there.
+    sim.run_steps(1).unwrap();
+    let b0 = sim.bodies()[0];
+    let i = b0.inertia;
+    let (lo, hi) = (i.min(), i.max());
+    let mid = i.x + i.y + i.z - lo - hi;
+    // Two equal moments to the mass grid's 1e-4 (the engine takes their mean).
+    assert!(
+        hi - mid < 1e-3 * hi && mid - lo > 0.3 * hi,
+        "a rod's moments: {i:?}"
+    );
+    let axis = |b: &calib::dem::BodyState| {
+        let k = (0..3).min_by(|&a, &c| i[a].total_cmp(&i[c])).unwrap();
+        b.orientation * Vec3::from_fn(|r, _| if r == k { 1.0 } else { 0.0 })
+    };
+    let spin0 = b0.angular_velocity.dot(&axis(&b0));
+    let (b1, k0, k1) = spin_20000_steps(&mut sim, &b0);
+    assert!((k1 / k0 - 1.0).abs() < 1e-9, "{k1} vs {k0}");
+    let spin1 = b1.angular_velocity.dot(&axis(&b1));
+    assert!(
+        (spin1 / spin0 - 1.0).abs() < 1e-9,
+        "axial spin {spin1} vs {spin0}"
+    );
+    assert!(
+        (b1.angular_velocity - b0.angular_velocity).norm() > 0.1 * b0.angular_velocity.norm(),
+        "ω should precess"
     );
 }

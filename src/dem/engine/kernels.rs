@@ -259,6 +259,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
     let first_body_sphere = c.s0;
     for (kb, body) in c.bodies.iter_mut().enumerate() {
         let bidx = c.b0 + kb;
+        let point = matches!(body.rot, Rot::Point);
         let mut f = ctx.p.gravity * body.mass;
         let mut t = Vec3::zeros();
         // The body's wall contacts act in parallel on its mass (a clump lying on a floor,
@@ -289,7 +290,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
             let fsv = Vec3::from(fs);
             f += fsv;
             t += Vec3::from(ts);
-            if body.rot != Rot::Point {
+            if !point {
                 let p = c.pos_r[ls];
                 let r = Vec3::new(p[0], p[1], p[2]) - body.x;
                 t += r.cross(&fsv);
@@ -313,7 +314,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         };
         for s in body.first as usize..(body.first + body.count) as usize {
             let ls = s - first_body_sphere;
-            let (x, v) = if body.rot == Rot::Point {
+            let (x, v) = if point {
                 (body.x, vp)
             } else {
                 let r = m * Vec3::from(ctx.offset[s]);
@@ -459,7 +460,10 @@ impl Rot {
         if hi - lo <= 1e-12 * hi {
             return Rot::Iso;
         }
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * hi;
+        // `clump_props` integrates on a grid: a rod's two transverse moments come out
+        // different by ~1e-4 (7e-5 for the sugarcane rod), an artefact below the grid's
+        // own error (~0.3 %). Moments within 1e-3 are taken as equal (their mean).
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-3 * hi;
         let axis = if close(inertia.y, inertia.z) {
             Some(0)
         } else if close(inertia.x, inertia.z) {
@@ -568,5 +572,54 @@ pub(super) fn inv_inertia_world(body: &Body, m: &Matrix3<f64>, x: &Vec3) -> Vec3
             x * inv_t + a * (d * x.dot(&a))
         }
         Rot::General => m * (m.transpose() * x).component_mul(&body.inv_inertia),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dem::scene::Shape;
+    use crate::dem::shape::clump_props;
+
+    /// The sugarcane rod (five spheres along x) has two equal moments (to the grid's 1e-4)
+    /// and turns by the closed form; an L of three spheres has three different ones.
+    #[test]
+    fn rod_is_axisymmetric_and_l_shape_is_general() {
+        let Shape::Clump { spheres } = Shape::cylinder(5.5e-3, 2e-3, 5) else {
+            unreachable!("a cylinder is a clump")
+        };
+        let mp = clump_props(&spheres, 600.0);
+        assert!(
+            matches!(Rot::of(&mp.inertia, false), Rot::Axi { axis: 0, .. }),
+            "{:?}",
+            mp.inertia
+        );
+        let l = [
+            ([0.0, 0.0, 0.0], 1.0),
+            ([2.0, 0.0, 0.0], 1.0),
+            ([0.0, 3.0, 0.0], 1.0),
+        ];
+        assert_eq!(Rot::of(&clump_props(&l, 1.0).inertia, false), Rot::General);
+        assert_eq!(Rot::of(&Vec3::repeat(2.0), true), Rot::Point);
+        assert_eq!(Rot::of(&Vec3::repeat(2.0), false), Rot::Iso);
+    }
+
+    /// The series exponential against nalgebra's axis–angle quaternion (libm sin/cos):
+    /// the same rotation to 2e-15 per component, from 1e-9 rad to 3 rad (halvings used).
+    #[test]
+    fn quaternion_exponential_matches_axis_angle() {
+        for v in [
+            Vec3::new(1e-9, 0.0, -2e-9),
+            Vec3::new(1e-3, -2e-3, 5e-4),
+            Vec3::new(0.2, 0.1, -0.05),
+            Vec3::new(0.3, 0.1, -0.2),
+            Vec3::new(2.0, -1.0, 0.5),
+            Vec3::new(0.0, 3.0, 0.0),
+        ] {
+            let a = quat_exp(&v).into_inner().coords;
+            let b = UnitQuaternion::from_scaled_axis(v).into_inner().coords;
+            assert!((a - b).amax() < 2e-15, "{v:?}: {a:?} vs {b:?}");
+        }
+        assert_eq!(quat_exp(&Vec3::zeros()), UnitQuaternion::identity());
     }
 }

@@ -217,13 +217,13 @@ impl Simulation {
         let mut seg = vec![[0u32; 2]; ns];
         for blk in blocks.iter_mut() {
             blk.k0 = pi.len();
-            for i in blk.s0..blk.s1 {
-                seg[i][0] = pi.len() as u32;
+            for (i, sg) in seg.iter_mut().enumerate().take(blk.s1).skip(blk.s0) {
+                sg[0] = pi.len() as u32;
                 for &j in list(i).iter().take_while(|&&j| (j as usize) < blk.s1) {
                     pi.push(i as u32);
                     pj.push(j);
                 }
-                seg[i][1] = pi.len() as u32;
+                sg[1] = pi.len() as u32;
             }
             blk.k1 = pi.len();
         }

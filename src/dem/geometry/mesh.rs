@@ -137,6 +137,8 @@ pub struct Mesh {
     dims: [usize; 3],
     start: Vec<u32>,
     items: Vec<u32>,
+    /// Per triangle: the cell of its box's low corner (where a query visits it first).
+    first: Vec<[usize; 3]>,
 }
 
 impl Mesh {
@@ -215,6 +217,7 @@ impl Mesh {
             dims,
             start: Vec::new(),
             items: Vec::new(),
+            first: Vec::new(),
         };
         mesh.fill_grid();
         Ok(mesh)
@@ -315,6 +318,7 @@ impl Mesh {
         });
         self.start = count;
         self.items = items;
+        self.first = ranges.iter().map(|r| r.0).collect();
     }
 }
 
@@ -339,7 +343,8 @@ impl Surface for Mesh {
                             continue;
                         }
                         // Visit a triangle only in the first cell it shares with the query.
-                        let first = [0, 1, 2].map(|m| self.cell_of(tri.lo[m], m).max(a[m]));
+                        let f = &self.first[t as usize];
+                        let first = [f[0].max(a[0]), f[1].max(a[1]), f[2].max(a[2])];
                         if first != [i, j, k] {
                             continue;
                         }
