@@ -45,8 +45,7 @@ for case in replay:specs/sugarcane_replay.calib small:.ci/browser-small.calib; d
   name="${case%%:*}"
   spec="${case#*:}"
   out="$work/$name"
-  cp "$spec" "$work/$name.calib"
-  target/release/calib run "$work/$name.calib" --out "$out" --store "$work/$name-store" -q
+  target/release/calib run "$spec" --out "$out" --store "$work/$name-store" -q
   cp .ci/browser-check.html "$out/browser-check.html"
   timeout 120 "$browser" "${flags[@]}" --enable-logging=stderr --v=0 --virtual-time-budget=10000 \
     --dump-dom "file://$out/browser-check.html" >"$work/$name.dom" 2>"$work/$name.log" || true

@@ -557,3 +557,68 @@ fn verification_reports_its_prediction_interval() {
     assert!(svg.contains("95 % prediction interval"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The pile view of a 35° cone of 1 mm spheres on a cubic grid (as in
+/// tests/response_repose.rs): a well-formed SVG with no overlapping labels, one disc per
+/// sphere column cell, the measured angle in its legend, and the measured mean profile on
+/// the cone (each flank point within 1.5 grain diameters of h0 − ρ tan 35°: the grid's
+/// staircase and the bin's highest sphere top).
+#[test]
+fn pile_view_of_a_cone() {
+    use calib::dem::response::{repose_angle, ReposeOptions};
+    use calib::dem::snapshot::{BodySnap, Snapshot, SphereSnap};
+    let (r, h0, deg) = (0.001, 0.03, 35.0f64);
+    let mut snap = Snapshot::default();
+    let reach = (h0 / deg.to_radians().tan() / (2.0 * r)) as i32 + 2;
+    for i in -reach..=reach {
+        for j in -reach..=reach {
+            let (x, y) = (i as f64 * 2.0 * r, j as f64 * 2.0 * r);
+            let surface = h0 - x.hypot(y) * deg.to_radians().tan();
+            let mut z = r;
+            while z + r <= surface {
+                snap.spheres.push(SphereSnap {
+                    centre: [x, y, z],
+                    radius: r,
+                    body: snap.bodies.len() as u32,
+                });
+                snap.bodies.push(BodySnap {
+                    position: [x, y, z],
+                    velocity: [0.0; 3],
+                    angular_velocity: [0.0; 3],
+                    mass: 1e-5,
+                    kind: 0,
+                });
+                z += 2.0 * r;
+            }
+        }
+    }
+    let opts = ReposeOptions::default();
+    let a = repose_angle(&snap, &opts).expect("angle");
+    assert!((a.angle.to_degrees() - deg).abs() < 1.0);
+    let on_flank: Vec<&[f64; 2]> = a
+        .profile
+        .iter()
+        .filter(|p| p[0] >= a.flank[0] && p[0] <= a.flank[1])
+        .collect();
+    assert!(on_flank.len() >= 4, "{:?}", a.profile);
+    for p in on_flank {
+        let cone = h0 - p[0] * deg.to_radians().tan();
+        assert!(
+            (p[1] - cone).abs() < 1.5 * 2.0 * r,
+            "profile {p:?} vs cone {cone}"
+        );
+    }
+    let svg = calib::report::pile::pile_svg(&snap, &opts, &a, "t.angle").expect("svg");
+    check_svg("pile", &svg);
+    let bad = text_overlaps(&svg);
+    assert!(bad.is_empty(), "labels overlap: {bad:#?}");
+    let text = format!(
+        "angle of repose {}°",
+        (a.angle.to_degrees() * 100.0).round() / 100.0
+    );
+    assert!(svg.contains(&text), "{text} missing");
+    // The side view: one disc per occupied half-diameter cell of the projection (at most
+    // the spheres), plus the profile's points and the legend's marker.
+    let circles = svg.matches("<circle").count();
+    assert!(circles > a.profile.len() + 1 && circles < snap.spheres.len() + a.profile.len() + 2);
+}

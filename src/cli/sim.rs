@@ -43,6 +43,11 @@ pub struct Args {
     /// interval becomes the nearest whole multiple of the response's, or a whole fraction
     #[arg(long, value_name = "TIME", default_value = "0.05", value_parser = interval, requires = "dump")]
     pub dump_every: f64,
+    /// Draw the final pile of each repose-angle response as an SVG: the spheres seen
+    /// from the side coloured by height, the mean radial profile, the fitted flank and
+    /// the angle (a second response's pile goes to FILE_<response>.svg)
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
     #[command(flatten)]
     pub engine: super::BackendArgs,
 }
@@ -229,6 +234,12 @@ pub fn run(args: &Args) -> ExitCode {
             }
         }
     }
+    if let Some(file) = &args.plot {
+        if let Err(e) = plot_piles(file, &spec, &req, &test, &out.final_snapshot) {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    }
     let dims: Vec<Dim> = t.responses.values().map(|r| r.dim()).collect();
     match args.format {
         Format::Json => {
@@ -330,4 +341,39 @@ fn collection(files: &[(f64, String)]) -> String {
     }
     s.push_str("  </Collection>\n</VTKFile>\n");
     s
+}
+
+/// `--plot FILE.svg`: the pile of each repose-angle response of the run, measured as the
+/// response measures it.
+fn plot_piles(
+    file: &std::path::Path,
+    spec: &crate::check::Spec,
+    req: &crate::run::RunRequest,
+    test: &str,
+    snap: &crate::dem::snapshot::Snapshot,
+) -> Result<(), String> {
+    let settings = builtin::repose_settings(spec, req);
+    if settings.is_empty() {
+        return Err(format!(
+            "--plot draws piles, and test `{test}` has no repose_angle response"
+        ));
+    }
+    for (k, (name, opts)) in settings.iter().enumerate() {
+        let path = if k == 0 {
+            file.to_path_buf()
+        } else {
+            let stem = file
+                .file_stem()
+                .map_or("pile".into(), |s| s.to_string_lossy().to_string());
+            file.with_file_name(format!("{stem}_{name}.svg"))
+        };
+        let a = crate::dem::response::repose_angle(snap, opts)
+            .map_err(|e| format!("{test}.{name}: no pile to draw: {e}"))?;
+        let svg = crate::report::pile::pile_svg(snap, opts, &a, &format!("{test}.{name}"))
+            .map_err(|e| format!("{test}.{name}: {e}"))?;
+        write_atomic(&path, svg.as_bytes())
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        eprintln!("wrote the pile of {test}.{name} to {}", path.display());
+    }
+    Ok(())
 }

@@ -373,6 +373,11 @@ pub struct ReposeAngle {
     pub flank: [f64; 2],
     /// The pile axis used, (x, y) m.
     pub axis: [f64; 2],
+    /// The mean radial profile the flank was found on: (radius from the axis, height
+    /// above the floor) per radial bin, m.
+    pub profile: Vec<[f64; 2]>,
+    /// The floor height used, m.
+    pub floor: f64,
 }
 
 impl ReposeAngle {
@@ -731,5 +736,7 @@ pub fn repose_angle(snap: &Snapshot, opts: &ReposeOptions) -> Result<ReposeAngle
         height,
         flank: [r_lo, r_hi],
         axis,
+        profile: mean.iter().map(|&(r, h)| [r, h]).collect(),
+        floor,
     })
 }

@@ -7,6 +7,7 @@ pub mod diagnostics;
 mod diagplots;
 mod doc;
 mod html;
+pub mod pile;
 pub mod plots;
 
 pub use html::html;

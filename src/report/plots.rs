@@ -568,7 +568,7 @@ struct Slice<'a> {
 }
 
 /// A perceptually ordered colour scale (viridis anchors), t in [0, 1].
-fn colour(t: f64) -> RGBColor {
+pub(crate) fn colour(t: f64) -> RGBColor {
     const A: [(u8, u8, u8); 6] = [
         (68, 1, 84),
         (65, 68, 135),

@@ -556,6 +556,24 @@ pub fn snapshot_every(test: &check::Test) -> Option<f64> {
         .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.min(b))))
 }
 
+/// The options each repose-angle response of `req`'s test measures its pile with, by
+/// response name (for drawing the pile: `calib sim --plot`).
+pub fn repose_settings(spec: &Spec, req: &RunRequest) -> Vec<(String, ReposeOptions)> {
+    let Some(test) = spec.tests.get(&req.test) else {
+        return Vec::new();
+    };
+    test.responses
+        .iter()
+        .filter_map(|(name, resp)| match resp {
+            Response::ReposeAngle { on } => {
+                let (region, _) = body_region(test, on, req).ok()?;
+                Some((name.clone(), repose_options(test, on, &region, req)))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
 /// Response values and their uncertainties (SI, by response name, in the test's order).
 pub type Responses = (IndexMap<String, f64>, IndexMap<String, f64>);
 
