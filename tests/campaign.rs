@@ -336,3 +336,179 @@ fn dir_store_round_trips_and_ignores_foreign_files() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A spec on an external "simulator" (an awk one-liner of a, b, c and the run's seed),
+/// with the given response formula, measurement and design block.
+fn external_calibration(
+    dir: &Path,
+    name: &str,
+    formula: &str,
+    measure: &str,
+    design: &str,
+) -> PathBuf {
+    let spec = format!(
+        r#"study "{name}" {{ seed 3 }}
+material m {{ density 1000 kg/m3  poisson 0.3  shear_modulus 1 MPa }}
+particle p {{ material m  shape sphere(diameter 1 mm) }}
+contact hertz_mindlin
+parameter a "a" in 0.2 .. 0.8
+parameter b "b" in 0.2 .. 0.8
+parameter c "c" in 0.2 .. 0.8
+interaction m ~ m {{ restitution 0.5  static_friction a  rolling_friction 0 }}
+interaction default {{ restitution 0.5  static_friction b }}
+test t {{
+  body floor plane() {{ material m }}
+  factory f {{ region box(min (-1, -1, 1) mm, max (1, 1, 2) mm)  feed p(mass 1 g, rate 1 g/s) }}
+  run {{ end 1 s }}
+  response y = kinetic_energy()
+  backend external(command "awk 'BEGIN {{ a = {{a}}; b = {{b}}; c = {{c}}; s = {{seed}}; print \"{{\\\"y\\\": \" {formula} \"}}\" }}'")
+}}
+measure t.y = {measure}
+design {{
+{design}
+}}
+"#
+    );
+    let path = dir.join(format!("{name}.calib"));
+    std::fs::write(&path, spec).expect("write spec");
+    path
+}
+
+/// A smooth response with a seed-dependent scatter of sd ≈ 0.035 (0.05 sin(seed)).
+const SMOOTH: &str = "1 + a + 2*b*b - c + 0.3*a*c + 0.05*sin(s)";
+
+#[test]
+fn a_calibration_is_verified_and_identical_on_one_and_two_jobs() {
+    let dir = tmpdir("calibrate-jobs");
+    let path = external_calibration(
+        &dir,
+        "cal",
+        SMOOTH,
+        "1.9 J ± 0.05 J (n 4)",
+        "  calibrate bayesian(budget 24)\n  verify replicates(3, tolerance 3 %)",
+    );
+    let spec = load(&path);
+    let run = |jobs| {
+        let c = campaign::run(
+            &spec,
+            &Options {
+                fidelity: spec.study.fidelity.clone(),
+                jobs,
+            },
+            &MemoryStore::default(),
+            &Default::default(),
+            &|_| {},
+        )
+        .expect("campaign");
+        serde_json::to_value(&c).expect("json")
+    };
+    let one = run(1);
+    assert_eq!(one, run(2), "the job count changed the campaign");
+    let stages = one["stages"].as_array().expect("stages");
+    let cal = stages
+        .iter()
+        .find(|s| s["kind"] == "calibrate")
+        .expect("a calibrate stage");
+    assert_eq!(cal["verified"], true, "{}", cal["reason"]);
+    let used = cal["runs_used"].as_u64().expect("runs_used");
+    assert!((4..=24).contains(&used), "{used}");
+    assert!(cal["point"]["a"].is_number() && cal["solution_set"]["fraction"].is_number());
+    let v = cal["verifications"].as_array().expect("verifications");
+    assert_eq!(v.last().expect("one")["passed"], true);
+    // the verify stage reports the calibration's own runs
+    let verify = stages
+        .iter()
+        .find(|s| s["kind"] == "verify")
+        .expect("verify");
+    assert_eq!(verify["from_calibration"], true);
+    assert_eq!(verify["passed"], true);
+    assert_eq!(one["verdict"]["status"], "verified");
+    // the runs the campaign made are those the calibration counted
+    assert_eq!(one["runs"].as_array().expect("runs").len() as u64, used);
+}
+
+#[test]
+fn a_failed_classic_verification_hands_over_to_a_calibration() {
+    // A steep sigmoid in a: the quadratic surface's optimum misses the target 12 (it
+    // predicts a ≈ 0.69, where the truth is about 16), so the verification fails and the
+    // follow-up calibration must find a ≈ 0.62.
+    let dir = tmpdir("follow-up");
+    let path = external_calibration(
+        &dir,
+        "sigmoid",
+        "10 + 10*(exp(16*(a-0.6))-1)/(exp(16*(a-0.6))+1) + 0.2*b + 0.01*sin(s)",
+        "12 J",
+        "  surface box_behnken(centers 3)\n  optimise target(t.y)\n  verify replicates(3, tolerance 2 %, budget 20)",
+    );
+    let spec = load(&path);
+    let c = campaign::run(
+        &spec,
+        &Options {
+            fidelity: spec.study.fidelity.clone(),
+            jobs: 2,
+        },
+        &MemoryStore::default(),
+        &Default::default(),
+        &|_| {},
+    )
+    .expect("campaign");
+    let kinds: Vec<&str> = c
+        .stages
+        .iter()
+        .map(|s| match s {
+            StageResult::Surface { .. } => "surface",
+            StageResult::Optimise { .. } => "optimise",
+            StageResult::Verify { passed, .. } => {
+                assert_eq!(*passed, Some(false), "the surface's optimum should miss");
+                "verify"
+            }
+            StageResult::Calibrate(k) => {
+                assert!(k.follow_up);
+                assert!(k.verified, "{}", k.reason);
+                assert!(k.runs_used <= 20);
+                // it started from the surface's 15 runs and the 3 verification runs
+                let prior = k
+                    .history
+                    .iter()
+                    .filter(|r| r.purpose == calib::calibrate::Purpose::Prior)
+                    .count();
+                assert_eq!(prior, 15 + 3);
+                "calibrate"
+            }
+            _ => "other",
+        })
+        .collect();
+    assert_eq!(kinds, ["surface", "optimise", "verify", "calibrate"]);
+    assert_eq!(c.verdict.status, "verified", "{}", c.verdict.message);
+}
+
+#[test]
+fn an_unverified_campaign_exits_non_zero_with_a_banner() {
+    // y ≤ 3.6 everywhere; the measured 50 cannot be met within 8 runs (or ever)
+    let dir = tmpdir("unverified");
+    let path = external_calibration(
+        &dir,
+        "unreachable",
+        SMOOTH,
+        "50 J ± 1 J",
+        "  calibrate bayesian(budget 8)\n  verify replicates(3)",
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_calib"))
+        .arg("run")
+        .arg(&path)
+        .args(["--jobs", "2", "-q", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("NOT VERIFIED") && err.contains("budget of 8 runs"),
+        "{err}"
+    );
+    let report = std::fs::read_to_string(dir.join("out/report.md")).expect("report");
+    assert!(
+        report.contains("**Not verified.**"),
+        "the report must say so at the top"
+    );
+}

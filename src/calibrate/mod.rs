@@ -249,16 +249,32 @@ impl State<'_> {
             .collect()
     }
 
+    /// The run-to-run sd of each target: the surrogate's noise estimate, or the
+    /// replicates' pooled (pure-error) sd when that is larger — a smooth surrogate can
+    /// explain scatter as signal, replicates cannot.
+    fn noise(&self, gps: &[Gp]) -> Vec<f64> {
+        let x: Vec<Vec<f64>> = self.runs.iter().map(|r| r.coded.clone()).collect();
+        gps.iter()
+            .enumerate()
+            .map(|(k, g)| {
+                let y: Vec<f64> = self.runs.iter().map(|r| r.values[k]).collect();
+                let pe = gp::pure_error(&x, &y).map_or(0.0, |(s, _)| s);
+                g.noise_sd().max(pe)
+            })
+            .collect()
+    }
+
     /// Verification half-bands and the variance of a verifying mean, per target.
     fn bands(&self, gps: &[Gp]) -> (Vec<f64>, Vec<f64>) {
         let r = self.opts.replicates.max(1) as f64;
         let t = self.t_quantile();
+        let noise = self.noise(gps);
         self.problem
             .targets
             .iter()
-            .zip(gps)
-            .map(|(tg, g)| {
-                let mv = g.noise_sd().powi(2) / r;
+            .zip(noise)
+            .map(|(tg, s)| {
+                let mv = s * s / r;
                 let stat = t * (tg.u * tg.u + mv).sqrt();
                 let band = match self.opts.tolerance {
                     Some(tol) => (tol * tg.value.abs()).min(stat),
@@ -379,7 +395,9 @@ pub fn calibrate(
                 })
                 .collect();
             let ys = st.run(evaluator, batch)?;
-            let v = verify(problem, opts, &gps, &xv, lp.exp(), &ys, st.t_quantile());
+            // the test's run-to-run sd: from every run so far, these replicates included
+            let noise = st.noise(&st.surrogates()?);
+            let v = verify(problem, opts, &noise, &xv, lp.exp(), &ys, st.t_quantile());
             let passed = v.passed;
             verifications.push(v);
             if passed {
@@ -452,6 +470,7 @@ pub fn calibrate(
         })
         .collect();
     let importance = importance(&gps, d, opts.seed);
+    let noise_sd = st.noise(&gps);
     let solution_set = solution_set(&view, d, &point, &importance, opts.seed);
     Ok(Calibration {
         runs_used: st.used,
@@ -463,7 +482,7 @@ pub fn calibrate(
         reason,
         verifications,
         runs: st.runs,
-        noise_sd: gps.iter().map(Gp::noise_sd).collect(),
+        noise_sd,
         pure_error,
         importance,
         solution_set,
@@ -474,7 +493,7 @@ pub fn calibrate(
 fn verify(
     problem: &Problem,
     opts: &Options,
-    gps: &[Gp],
+    noise: &[f64],
     p: &[f64],
     predicted_probability: f64,
     ys: &[Vec<f64>],
@@ -488,7 +507,7 @@ fn verify(
         .map(|(k, tg)| {
             let runs: Vec<f64> = ys.iter().map(|y| y[k]).collect();
             let mean = runs.iter().sum::<f64>() / r;
-            let noise_sd = gps[k].noise_sd();
+            let noise_sd = noise[k];
             let stat = t * (tg.u * tg.u + noise_sd * noise_sd / r).sqrt();
             let err = (mean - tg.value).abs();
             let within_tolerance = opts.tolerance.is_none_or(|tol| err <= tol * tg.value.abs());

@@ -151,7 +151,12 @@ pub fn synth(args: &SynthArgs) -> ExitCode {
         }
     }
     let y = (case.truth)(&coded(case, &natural));
-    let mut rng = crate::rng::SplitMix64::new(crate::rng::mix(args.seed, 0x5157));
+    // A simulator's scatter is a chaotic function of the seed and the parameters alike:
+    // the same seed at another point gives independent noise.
+    let key = natural
+        .iter()
+        .fold(args.seed, |h, v| crate::rng::mix(h, v.to_bits()));
+    let mut rng = crate::rng::SplitMix64::new(crate::rng::mix(key, 0x5157));
     let fields: Vec<String> = case
         .responses
         .iter()
@@ -200,7 +205,7 @@ fn spec_text(case: &Case, method: &str, seed: u64, exe: &str) -> String {
     let goals: Vec<String> = case
         .responses
         .iter()
-        .map(|r| format!("target(t.{})", r.0))
+        .map(|r| format!("t.{}", r.0))
         .collect();
     match method {
         "calibrate" => s.push_str(&format!(
@@ -213,7 +218,7 @@ fn spec_text(case: &Case, method: &str, seed: u64, exe: &str) -> String {
                 "central_composite(centers 5)"
             };
             s.push_str(&format!(
-                "design {{\n  surface {surface}\n  optimise {}\n  verify replicates(3, tolerance {tol} %, budget 25)\n}}\n",
+                "design {{\n  surface {surface}\n  optimise target({})\n  verify replicates(3, tolerance {tol} %, budget 25)\n}}\n",
                 goals.join(", ")
             ))
         }
@@ -337,6 +342,16 @@ pub fn run(args: &Args) -> ExitCode {
             for seed in 1..=args.seeds {
                 match run_one(case, m, seed, &dir, args.jobs.max(1)) {
                     Ok(o) => {
+                        eprintln!(
+                            "  {name} {m} seed {seed}: {} simulations, {}, truth {:.2} % off",
+                            o.sims,
+                            if o.verified {
+                                "verified"
+                            } else {
+                                "NOT verified"
+                            },
+                            o.truth_error
+                        );
                         sims.push(o.sims);
                         ok += usize::from(o.verified);
                         worst_truth = worst_truth.max(o.truth_error);

@@ -277,6 +277,13 @@ pub fn run(args: &Args) -> ExitCode {
         out.display(),
         plots.len()
     ));
+    for st in &campaign.stages {
+        if let campaign::StageResult::Surface { warnings, .. } = st {
+            for w in warnings {
+                eprintln!("warning: surface model: {w}");
+            }
+        }
+    }
     // The verdict, as a banner: the last thing a user sees, and the exit code says it.
     let v = &campaign.verdict;
     let rule = "=".repeat(72);

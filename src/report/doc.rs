@@ -560,13 +560,13 @@ fn calibration(out: &mut Vec<Block>, c: &CalibrateOut, plots: &[Plot]) {
     out.push(Block::Para(vec![
         Inline::Strong(
             if c.verified {
-                "Verified. "
+                "Verified."
             } else {
-                "Not verified. "
+                "Not verified."
             }
             .into(),
         ),
-        t(format!("{}.", c.reason)),
+        t(format!(" {}.", c.reason)),
     ]));
     let mut tb = Table::new("factor");
     tb.col("calibrated")

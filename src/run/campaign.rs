@@ -902,7 +902,12 @@ fn fmt_num(v: f64) -> String {
         return format!("{v}");
     }
     let digits = (3 - v.abs().log10().floor() as i32).max(0) as usize;
-    format!("{v:.digits$}")
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
 }
 
 /// Design-Expert's warnings on a reduced response-surface fit: the model is not
@@ -1025,7 +1030,7 @@ fn verdict(stages: &[StageResult], stopped: Option<&str>) -> Verdict {
                 (true, Some(v)) => Verdict {
                     status: "verified".into(),
                     message: format!(
-                        "verified at {at} after {} runs: {}",
+                        "at {at} after {} runs: {}",
                         c.runs_used,
                         describe_checks(&v.targets, &c.units)
                     ),
@@ -1033,7 +1038,7 @@ fn verdict(stages: &[StageResult], stopped: Option<&str>) -> Verdict {
                 (_, last) => Verdict {
                     status: "unverified".into(),
                     message: format!(
-                        "not verified: {}; best point {at}{}",
+                        "{}; best point {at}{}",
                         c.reason,
                         last.map_or(String::new(), |v| format!(
                             "; last verification: {}",
@@ -1075,14 +1080,23 @@ fn verdict(stages: &[StageResult], stopped: Option<&str>) -> Verdict {
                 },
                 describe_point(factors)
             );
-            match passed {
-                Some(true) => Verdict {
+            // after a calibration that spent its budget, this verification is its last word
+            let unverified = stages.iter().find_map(|s| match s {
+                StageResult::Calibrate(c) if !c.follow_up && !c.verified => Some(c.reason.clone()),
+                _ => None,
+            });
+            match (passed, unverified) {
+                (Some(true), _) => Verdict {
                     status: "verified".into(),
-                    message: format!("verified: {numbers}"),
+                    message: numbers,
+                },
+                (_, Some(reason)) => Verdict {
+                    status: "unverified".into(),
+                    message: format!("{reason}; at its best point, {numbers}"),
                 },
                 _ => Verdict {
                     status: "failed".into(),
-                    message: format!("verification failed: {numbers}"),
+                    message: numbers,
                 },
             }
         }
@@ -1265,7 +1279,7 @@ impl Ctx<'_> {
                 (ys.iter().map(|r| r[0]).collect(), cal.noise_sd[0], false)
             }
         };
-        Ok(verify_result(
+        let mut r = verify_result(
             self.spec,
             primary,
             out.point.clone(),
@@ -1275,7 +1289,20 @@ impl Ctx<'_> {
             Some((noise, usize::MAX)),
             None,
             from_calibration,
-        ))
+        );
+        // The calibration's own verification decided with every target and its own t;
+        // the stage reports that decision rather than re-deciding on the primary alone.
+        if let (
+            StageResult::Verify {
+                passed, consistent, ..
+            },
+            Some(v),
+        ) = (&mut r, cal.verifications.last().filter(|v| v.passed))
+        {
+            *passed = Some(v.passed);
+            *consistent = Some(v.targets.iter().all(|t| t.consistent));
+        }
+        Ok(r)
     }
 
     /// The classic chain's verification at the optimisation's optimum; also returns the
