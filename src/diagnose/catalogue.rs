@@ -28,6 +28,9 @@ pub struct Applied {
     pub size_dependent: bool,
 }
 
+/// The spec and its lines with a knob at a value.
+pub type Build = fn(&Spec, f64) -> Result<(Spec, Vec<String>), String>;
+
 /// A fitted size of an effect that is not a spec parameter: `build` makes the spec and
 /// its lines at a value in `low ..= high` (in `unit`, as shown to people).
 #[derive(Clone, Debug)]
@@ -36,7 +39,7 @@ pub struct Knob {
     pub unit: &'static str,
     pub low: f64,
     pub high: f64,
-    pub build: fn(&Spec, f64) -> Result<(Spec, Vec<String>), String>,
+    pub build: Build,
 }
 
 /// A catalogue entry that does not apply to this spec, and why.

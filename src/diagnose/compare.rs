@@ -122,9 +122,12 @@ pub fn measured_u(spec: &Spec) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// A test and condition values (SI).
+pub type Place = (String, Vec<(String, f64)>);
+
 /// The distinct measured (test, conditions) and the group of each measurement.
-fn groups(spec: &Spec) -> (Vec<(String, Vec<(String, f64)>)>, Vec<usize>) {
-    let mut groups: Vec<(String, Vec<(String, f64)>)> = Vec::new();
+fn groups(spec: &Spec) -> (Vec<Place>, Vec<usize>) {
+    let mut groups: Vec<Place> = Vec::new();
     let mut group_of = Vec::new();
     for m in &spec.measurements {
         let key = (m.test.clone(), m.at.clone());
@@ -211,7 +214,7 @@ pub fn run_groups(
     point: &IndexMap<String, f64>,
     sim: &Sim,
     label: &str,
-    groups: &[(String, Vec<(String, f64)>)],
+    groups: &[Place],
     reps: &[usize],
 ) -> Result<Vec<Vec<crate::run::execute::Done>>, String> {
     let set: Vec<(String, f64)> = point.iter().map(|(k, v)| (k.clone(), *v)).collect();

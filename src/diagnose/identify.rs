@@ -140,12 +140,18 @@ pub struct Recommendation {
     pub runs: usize,
 }
 
+/// A place a new measurement could go: test, condition values (SI), responses.
+pub type Probe = (String, Vec<(String, f64)>, Vec<String>);
+
+/// Per model, per place, per response: simulated mean, sd and runs.
+type Predictions = Vec<Vec<IndexMap<String, (f64, f64, usize)>>>;
+
 /// (test, condition values, responses) where a new measurement could go: for each test,
 /// each value of each many-valued condition put in place of the first measured condition
 /// set (or the first values), unless measured; and every measured condition set for the
 /// responses not measured there. At most [`MAX_POINTS`].
-pub fn probe_points(spec: &Spec) -> Vec<(String, Vec<(String, f64)>, Vec<String>)> {
-    let mut out: Vec<(String, Vec<(String, f64)>, Vec<String>)> = Vec::new();
+pub fn probe_points(spec: &Spec) -> Vec<Probe> {
+    let mut out: Vec<Probe> = Vec::new();
     for (tname, t) in &spec.tests {
         let measured: Vec<(&Vec<(String, f64)>, &str)> = spec
             .measurements
@@ -253,13 +259,13 @@ pub fn recommend(
         return Ok(None);
     }
     let r = sim.replicates.max(2);
-    let groups: Vec<(String, Vec<(String, f64)>)> = points
+    let groups: Vec<compare::Place> = points
         .iter()
         .map(|(t, a, _)| (t.clone(), a.clone()))
         .collect();
     let reps = vec![r; groups.len()];
     // model → point → response → (mean, sd, n)
-    let mut preds: Vec<Vec<IndexMap<String, (f64, f64, usize)>>> = Vec::new();
+    let mut preds: Predictions = Vec::new();
     for m in models {
         let done = compare::run_groups(
             &m.spec,

@@ -424,7 +424,8 @@ fn probe(
             start.insert(name.clone(), best.1);
         }
     }
-    if let Some((name, _)) = &a.new_parameter {
+    if let Some((name, v)) = &a.new_parameter {
+        start.entry(name.clone()).or_insert(*v);
         cfree.push(name.clone());
     }
     if let Some(k) = &a.knob {
@@ -514,20 +515,20 @@ fn probe(
     };
     let change = if after.chi2 < b.chi2 - SAME_CHI2 {
         format!(
-            "χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed",
+            "χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed)",
             b.chi2,
             after.chi2,
             100.0 * (1.0 - after.chi2 / b.chi2.max(1e-300))
         )
     } else {
         format!(
-            "χ² {:.2} → {:.2}: no significant change (less than {SAME_CHI2}), so the data give no evidence for this effect at any size tried — not that it is absent (",
+            "χ² {:.2} → {:.2}: no significant change (less than {SAME_CHI2}); the data give no evidence for this effect at the sizes tried, which does not show it is absent",
             b.chi2, after.chi2
         )
     };
     let mut explanation =
         format!(
-        "{}. Added{value} with {} re-fitted, {change}; χ²/ν = {:.2} on ν = {nu_after}, p = {:.2e})",
+        "{}. Added{value} with {} re-fitted: {change}; χ²/ν = {:.2} on ν = {nu_after}, p = {:.2e}",
         a.physics,
         if free.is_empty() { "nothing else".to_string() } else { free.join(", ") },
         after.chi2 / nu_after as f64,

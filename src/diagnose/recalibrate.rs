@@ -446,7 +446,8 @@ pub fn refit(
         .iter()
         .map(|f| {
             let p = &spec.parameters[f];
-            ((start[f] - p.low) / (p.high - p.low)).clamp(0.0, 1.0)
+            let x = start.get(f).copied().unwrap_or(0.5 * (p.low + p.high));
+            ((x - p.low) / (p.high - p.low)).clamp(0.0, 1.0)
         })
         .collect();
     let sims0 = compare::simulate_plan(spec, start, sim, label, &fit.plan)?;
