@@ -174,6 +174,9 @@ pub fn run(args: &Args) -> ExitCode {
                     "  test {}: {} particles ({} spheres), at most {} steps of {:.3e} s",
                     t.test, t.particles, t.spheres, t.steps, t.timestep_s
                 );
+                for (particle, r, n) in &t.size_classes {
+                    println!("    {particle} radius {:.4} mm: {n} particles", r * 1e3);
+                }
             }
             match (throughput, wall) {
                 (Some(tp), Some(w)) => println!(

@@ -336,6 +336,10 @@ pub struct TestCost {
     /// Upper bound: the end time over the time step (settling may end a run earlier).
     pub steps: u64,
     pub timestep_s: f64,
+    /// Expected particles per size class of each distributed feed: (particle, radius of
+    /// the class in m, count).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub size_classes: Vec<(String, f64, usize)>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -471,6 +475,7 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
         .unwrap_or(0.0)
     };
     let (mut particles, mut spheres, mut min_tr) = (0usize, 0usize, f64::INFINITY);
+    let mut size_classes = Vec::new();
     for f in t.factories.values() {
         for feed in &f.feeds {
             let p = spec.particles.get(&feed.particle)?;
@@ -508,8 +513,21 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
                 ),
             };
             let density = val(&m.density);
-            let mass = volume * k.powi(3) * density;
+            // A size distribution: the mean particle volume over its classes (by number).
+            let mean_cube: f64 = if p.sizes.is_empty() {
+                1.0
+            } else {
+                p.sizes.iter().map(|c| c.number * c.scale.powi(3)).sum()
+            };
+            let mass = volume * k.powi(3) * density * mean_cube;
             let count = (val(&feed.mass) * fid.mass_scale / mass).round() as usize;
+            for c in &p.sizes {
+                size_classes.push((
+                    feed.particle.clone(),
+                    rmin * k * c.scale,
+                    (count as f64 * c.number).round() as usize,
+                ));
+            }
             particles += count;
             spheres += count * n;
             let g = match &m.youngs_modulus {
@@ -537,5 +555,6 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
         spheres,
         steps,
         timestep_s: dt,
+        size_classes,
     })
 }

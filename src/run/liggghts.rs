@@ -333,30 +333,63 @@ pub fn input(
         }
         for it in &f.items {
             k += 1;
-            let t = &scene.templates[it.template];
-            let m = sim
-                .mass_props(it.template)
-                .map(|p| p.mass)
-                .ok_or_else(|| RunError::Lower("a template without mass".into()))?;
+            // (template, number fraction) per class; one class without a distribution.
+            let mut classes: Vec<(usize, f64)> = Vec::new();
+            let mut prev = 0.0;
+            for (t, cum) in &it.classes {
+                classes.push((*t, cum - prev));
+                prev = *cum;
+            }
+            if classes.is_empty() {
+                classes.push((it.template, 1.0));
+            }
+            let mut masses = Vec::new();
+            for (t, _) in &classes {
+                masses.push(
+                    sim.mass_props(*t)
+                        .map(|p| p.mass)
+                        .ok_or_else(|| RunError::Lower("a template without mass".into()))?,
+                );
+            }
+            // The (mean) particle mass, as the built-in engine counts particles.
+            let m: f64 = classes.iter().zip(&masses).map(|((_, p), m)| p * m).sum();
             let n = (it.mass / m + 0.5).floor() as u64;
             if n == 0 {
                 continue;
             }
             expected += n;
-            let density = mats[t.material].density;
+            // LIGGGHTS' discrete distribution takes mass fractions.
+            let mut dist = Vec::new();
+            for (c, ((tpl, p), mc)) in classes.iter().zip(&masses).enumerate() {
+                let t = &scene.templates[*tpl];
+                let density = mats[t.material].density;
+                let id = if classes.len() == 1 {
+                    format!("pts{k}")
+                } else {
+                    format!("pts{k}_{}", c + 1)
+                };
+                let _ = writeln!(
+                    w,
+                    "fix {id} all particletemplate/sphere {} atom_type {} density constant {} \
+                     radius constant {}",
+                    primes.next(),
+                    tpl + 1,
+                    num(density),
+                    num(radius(t))
+                );
+                let share = if classes.len() == 1 {
+                    "1.0".to_string()
+                } else {
+                    num(p * mc / m)
+                };
+                dist.push(format!("{id} {share}"));
+            }
             let _ = writeln!(
                 w,
-                "fix pts{k} all particletemplate/sphere {} atom_type {} density constant {} \
-                 radius constant {}",
+                "fix pdd{k} all particledistribution/discrete {} {} {}",
                 primes.next(),
-                it.template + 1,
-                num(density),
-                num(radius(t))
-            );
-            let _ = writeln!(
-                w,
-                "fix pdd{k} all particledistribution/discrete {} 1 pts{k} 1.0",
-                primes.next()
+                classes.len(),
+                dist.join(" ")
             );
             feeds_end = feeds_end.max(it.rate.map_or(0.0, |r| it.mass / r));
             let rate = match it.rate {
