@@ -280,6 +280,28 @@ impl Checker<'_> {
                     None
                 }
             };
+            // Fixed constants far from any real material's: a warning with the numbers.
+            let modulus = match (props.get("youngs_modulus"), &moduli) {
+                (Some(p), Some((_, Some(Val::Fixed(e))))) => Some((p, *e)),
+                _ => match (props.get("shear_modulus"), &moduli) {
+                    (Some(p), Some((Val::Fixed(g), _))) => Some((p, *g)),
+                    _ => None,
+                },
+            };
+            let rho = match (props.get("density"), &density) {
+                (Some(p), Some(Val::Fixed(x))) => Some((p, *x)),
+                _ => None,
+            };
+            for (found, range, unit) in [
+                (rho, DENSITY_PLAUSIBLE, "kg/m3"),
+                (modulus, MODULUS_PLAUSIBLE, "Pa"),
+            ] {
+                if let Some((p, x)) = found {
+                    if !(range.0..=range.1).contains(&x) {
+                        self.err(implausible(&what, p, x, range, unit));
+                    }
+                }
+            }
             if let (Some(density), Some(poisson), Some((shear_modulus, youngs_modulus))) =
                 (density, poisson, moduli)
             {
@@ -1116,4 +1138,42 @@ fn pair_span(materials: &IndexMap<String, Span>, a: &str, b: &str) -> Option<Spa
         (Some(x), Some(y)) => Some(if x.start > y.start { *x } else { *y }),
         (x, y) => x.or(y).copied(),
     }
+}
+
+/// Densities of real solids and granular materials, kg/m3: from below aerogels' (a few
+/// kg/m3) to above osmium's (22 590 kg/m3). Outside: most likely a unit slip.
+pub const DENSITY_PLAUSIBLE: (f64, f64) = (1.0, 25_000.0);
+/// Elastic moduli of real materials, Pa: from soft gels (1 kPa) to diamond (about 1.2 TPa).
+/// DEM often softens particles, but by some decades, not below a kilopascal.
+pub const MODULUS_PLAUSIBLE: (f64, f64) = (1e3, 1.2e12);
+
+/// W0304: a material constant far outside what real materials have.
+fn implausible(
+    what: &str,
+    p: &ast::Property,
+    x: f64,
+    (lo, hi): (f64, f64),
+    unit: &str,
+) -> Diagnostic {
+    let effect = if p.key.name == "density" {
+        if x < lo {
+            "the particles weigh next to nothing: a fill by mass needs astronomically many"
+        } else {
+            "the particles are heavier than any solid"
+        }
+    } else if x < lo {
+        "the particles barely push back: they sink into each other and the run fails or loses them"
+    } else {
+        "the time step shrinks with the square root of the modulus: the runs take far longer"
+    };
+    Diagnostic::new(
+        Code::Implausible,
+        p.value.span,
+        format!(
+            "{what}: {} {x:e} {unit} is outside what real materials have ({lo:e} to {hi:e} {unit})",
+            p.key.name
+        ),
+    )
+    .label("implausible value")
+    .help(format!("{effect}; is the unit right?"))
 }

@@ -9,11 +9,12 @@ use crate::report::{self, Provenance};
 use crate::run::campaign::{self, Options};
 use crate::run::execute::{Executor, LocalPool};
 use crate::run::slurm::Slurm;
-use crate::run::store::{DirStore, ENGINE_VERSION};
+use crate::run::store::{DirStore, NoLock, ENGINE_VERSION};
 use sha2::{Digest, Sha256};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -135,6 +136,35 @@ pub(crate) fn git_commit(dir: &Path) -> Option<String> {
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
+/// Runs this campaign put into the store (for the message on an interrupt).
+static KEPT: AtomicUsize = AtomicUsize::new(0);
+
+/// On Ctrl-C (or SIGTERM): say what is kept, and exit 130. Every finished run is already
+/// in the store (written whole), so a rerun goes on from there.
+fn interrupt_notice() {
+    let set = ctrlc::set_handler(|| {
+        eprintln!(
+            "\ninterrupted: {} runs kept in the store; run again to go on from there",
+            KEPT.load(Ordering::SeqCst)
+        );
+        std::process::exit(130);
+    });
+    if let Err(e) = set {
+        eprintln!("warning: cannot catch Ctrl-C ({e})");
+    }
+}
+
+/// Can files be written in `dir` (created when missing, with `plots/`)?
+fn writable(dir: &Path) -> Result<(), String> {
+    for d in [dir.to_path_buf(), dir.join("plots")] {
+        std::fs::create_dir_all(&d).map_err(|e| format!("cannot create {}: {e}", d.display()))?;
+    }
+    let probe = dir.join(format!(".calib-write-test.{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|_| std::fs::remove_file(&probe))
+        .map_err(|e| format!("cannot write in {}: {e}", dir.display()))
+}
+
 pub fn run(args: &Args) -> ExitCode {
     let (spec, source) = match load(&args.file, &args.engine.check_options()) {
         Ok(s) => s,
@@ -171,12 +201,40 @@ pub fn run(args: &Args) -> ExitCode {
     let store = DirStore {
         root: args.store.clone().unwrap_or_else(|| dir.join(".calib")),
     };
+    // One campaign at a time on a store; a read-only store still serves what it holds.
+    let _lock = match crate::run::store::lock_store(&store.root) {
+        Ok(l) => Some(l),
+        Err(NoLock::Held(holder)) => {
+            eprintln!(
+                "error: another campaign is running on the store {} ({holder}): wait for it to end, or give this one another --store",
+                store.root.display()
+            );
+            return ExitCode::from(2);
+        }
+        Err(NoLock::ReadOnly(why)) => {
+            eprintln!(
+                "note: the store cannot be written ({why}): runs it holds are read from it, a run it lacks cannot be kept"
+            );
+            None
+        }
+    };
+    // The reports' folder must take files before any simulation is run.
+    if let Err(e) = writable(&out) {
+        eprintln!("error: {e} (checked before running anything)");
+        return ExitCode::from(2);
+    }
+    interrupt_notice();
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let quiet = args.quiet;
     let bars = Progress::new(quiet);
-    let progress = |e| bars.event(e);
+    let progress = |e: crate::run::execute::Event| {
+        if let crate::run::execute::Event::RunFinished { .. } = e {
+            KEPT.fetch_add(1, Ordering::SeqCst);
+        }
+        bars.event(e)
+    };
     let opts = Options {
         fidelity: fidelity.clone(),
         jobs,

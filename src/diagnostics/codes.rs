@@ -41,6 +41,7 @@ codes! {
     EmptyRange = "E0301", Error, "empty range";
     OutOfBounds = "E0302", Error, "value out of physical bounds";
     FixedOutsideRange = "E0303", Error, "fixed value outside its range";
+    Implausible = "W0304", Warning, "material constant outside what real materials have";
     UnusedParameter = "W0401", Warning, "parameter declared but never used";
     UndeclaredParameter = "E0402", Error, "parameter used but never declared";
     ParameterNotAllowed = "E0403", Error, "parameter not allowed here";

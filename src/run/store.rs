@@ -187,6 +187,58 @@ impl Store for DirStore {
     }
 }
 
+/// A campaign's hold on a store: an advisory lock on `<store>/lock` (which names the
+/// holder's process), released when dropped or when the process ends in any way, so a
+/// lock left by a killed campaign never blocks the next one.
+pub struct StoreLock {
+    _file: std::fs::File,
+}
+
+/// Why [`lock_store`] took no lock.
+#[derive(Debug, PartialEq)]
+pub enum NoLock {
+    /// Another campaign holds it (what its lock file says).
+    Held(String),
+    /// The store cannot be written (read-only): it can still be read.
+    ReadOnly(String),
+}
+
+/// Take the lock of the store at `root` for one campaign: two campaigns on one store
+/// would each compute the runs the other is computing.
+pub fn lock_store(root: &std::path::Path) -> Result<StoreLock, NoLock> {
+    use std::io::Write;
+    let ro = |e: std::io::Error| NoLock::ReadOnly(format!("{}: {e}", root.display()));
+    std::fs::create_dir_all(root).map_err(ro)?;
+    let path = root.join("lock");
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(ro)?;
+    match file.try_lock() {
+        Ok(()) => {
+            let _ = file.set_len(0);
+            let since = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            let _ = write!(
+                file,
+                "calib pid {} since {since} (Unix time)",
+                std::process::id()
+            );
+            Ok(StoreLock { _file: file })
+        }
+        Err(std::fs::TryLockError::WouldBlock) => Err(NoLock::Held(
+            std::fs::read_to_string(&path)
+                .map(|t| t.trim().to_string())
+                .unwrap_or_default(),
+        )),
+        Err(std::fs::TryLockError::Error(e)) => Err(ro(e)),
+    }
+}
+
 /// Write a file through a temporary file beside it and a rename, so a reader (or a kill)
 /// never sees half of it. The temporary name carries the process id: two processes (two
 /// cluster tasks) writing the same file do not share a temporary.
