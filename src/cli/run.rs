@@ -230,8 +230,17 @@ pub fn run(args: &Args) -> ExitCode {
     let quiet = args.quiet;
     let bars = Progress::new(quiet);
     let progress = |e: crate::run::execute::Event| {
-        if let crate::run::execute::Event::RunFinished { .. } = e {
-            KEPT.fetch_add(1, Ordering::SeqCst);
+        match &e {
+            crate::run::execute::Event::RunFinished { .. } => {
+                KEPT.fetch_add(1, Ordering::SeqCst);
+            }
+            // A warning (a stored record not trusted) is shown even with --quiet.
+            crate::run::execute::Event::Note { stage, message }
+                if quiet && message.starts_with("warning:") =>
+            {
+                eprintln!("{stage}: {message}")
+            }
+            _ => {}
         }
         bars.event(e)
     };
