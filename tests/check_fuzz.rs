@@ -481,6 +481,67 @@ proptest! {
     }
 }
 
+/// The quickstart on one line (comments dropped): a valid spec with no line break.
+fn one_line(src: &str) -> String {
+    src.lines()
+        .map(|l| l.split('#').next().unwrap_or(""))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+// Issue 16: nesting depth and line length. Fixed budgets (cases) so that CI time is bounded:
+// each case checks a text of up to some 100 000 brackets or 200 KB on one line.
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// Brackets nested up to 100 000 deep, opened (and perhaps closed) anywhere in the
+    /// quickstart: never a crash; beyond the limit, outside comments and strings, E0003.
+    #[test]
+    fn deep_nesting_anywhere(
+        depth in 0usize..100_000,
+        open in prop::sample::select(&["(", "[", "{"][..]),
+        closed in any::<bool>(),
+        at in any::<Index>(),
+    ) {
+        let bounds: Vec<usize> = (0..=QUICKSTART.len()).filter(|&i| QUICKSTART.is_char_boundary(i)).collect();
+        let i = bounds[at.index(bounds.len())];
+        let close = match open { "(" => ")", "[" => "]", _ => "}" };
+        let mut ins = open.repeat(depth);
+        if closed {
+            ins.push_str(&close.repeat(depth));
+        }
+        let mut src = QUICKSTART.to_string();
+        src.insert_str(i, &ins);
+        invariants(&src)?;
+        // At the end of the file (outside any comment or string): never below the limit;
+        // above it for `[` (lists nest in lists, so the parser would go that deep; `((`
+        // and `{{` inside a value are syntax errors at once).
+        let src = format!("{QUICKSTART}\nstudy \"z\" {{ seed {ins} }}\n");
+        let (_, diags) = check(&src, &NoFiles);
+        let deep = diags.iter().any(|d| d.code.as_str() == "E0003");
+        let over = depth + 1 > calib::syntax::MAX_NESTING;
+        prop_assert!(!deep || over);
+        if open == "[" {
+            prop_assert_eq!(deep, over);
+        }
+    }
+
+    /// A single line of up to 200 KB: the spec on one line, then random tokens.
+    #[test]
+    fn long_single_lines(
+        toks in prop::collection::vec(prop::sample::select(TOKENS), 1..40),
+        len in 0usize..200_000,
+    ) {
+        let mut src = one_line(QUICKSTART);
+        let filler = toks.join(" ").replace('\n', " ");
+        while src.len() < len {
+            src.push(' ');
+            src.push_str(&filler);
+        }
+        invariants(&src)?;
+    }
+}
+
 /// The float walk is no test that cannot fail: plant one infinite value in a checked spec
 /// (serde_json would write it `null`) and it must be found, by name.
 #[test]
