@@ -341,7 +341,7 @@ fn a_second_campaign_on_a_store_in_use_refuses() {
 fn an_interrupted_campaign_says_what_it_kept() {
     let dir = tmpdir("sigint");
     let spec = external_spec(&dir, "0.1");
-    let mut child = Command::new(bin())
+    let child = Command::new(bin())
         .arg("run")
         .arg(&spec)
         .args(["--jobs", "1", "-q", "--out"])

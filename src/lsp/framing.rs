@@ -18,7 +18,7 @@ pub const MAX_MESSAGE: usize = 64 << 20;
 const MAX_HEADER_LINE: usize = 8 << 10;
 const HEADER: &[u8] = b"content-length:";
 
-/// What [`Reader::next`] read.
+/// What [`Reader::read_frame`] read.
 #[derive(Debug, PartialEq)]
 pub enum Frame {
     /// A message's body (valid JSON, not yet interpreted).
@@ -82,7 +82,7 @@ impl<R: Read> Reader<R> {
     }
 
     /// The next frame.
-    pub fn next(&mut self) -> io::Result<Frame> {
+    pub fn read_frame(&mut self) -> io::Result<Frame> {
         // Blank lines between messages are no frame.
         loop {
             match self.rest().first().copied() {
@@ -276,7 +276,7 @@ mod tests {
         let mut r = Reader::new(input);
         let mut out = Vec::new();
         loop {
-            let f = r.next().expect("read");
+            let f = r.read_frame().expect("read");
             if f == Frame::End {
                 return out;
             }
@@ -364,7 +364,7 @@ mod tests {
         let mut r = Reader::new(Trickle(&input));
         let mut got = Vec::new();
         loop {
-            match r.next().expect("read") {
+            match r.read_frame().expect("read") {
                 Frame::End => break,
                 Frame::Message(b) => got.push(String::from_utf8_lossy(&b).to_string()),
                 Frame::Skipped(_) => {}

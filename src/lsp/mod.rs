@@ -61,7 +61,7 @@ fn stdio() -> (Connection, std::thread::JoinHandle<()>) {
     std::thread::spawn(move || {
         let mut input = framing::Reader::new(std::io::stdin().lock());
         loop {
-            match input.next() {
+            match input.read_frame() {
                 Ok(framing::Frame::Message(body)) => match serde_json::from_slice::<Message>(&body)
                 {
                     Ok(msg) => {

@@ -204,7 +204,9 @@ pub enum NoLock {
 }
 
 /// Take the lock of the store at `root` for one campaign: two campaigns on one store
-/// would each compute the runs the other is computing.
+/// would each compute the runs the other is computing. (`File::try_lock` is std from Rust
+/// 1.89; the toolchain is newer than the crate's declared minimum.)
+#[allow(clippy::incompatible_msrv)]
 pub fn lock_store(root: &std::path::Path) -> Result<StoreLock, NoLock> {
     use std::io::Write;
     let ro = |e: std::io::Error| NoLock::ReadOnly(format!("{}: {e}", root.display()));
