@@ -68,6 +68,11 @@ pub fn check_with(source: &str, files: &dyn Files, opts: &Options) -> (Option<Sp
     let mut c = Checker::new(&file, files);
     c.backend_override = opts.backend_override.clone();
     c.after_syntax_error = diags.has_errors();
+    c.unknown_units = diags
+        .iter()
+        .filter(|d| d.code == Code::UnknownUnit)
+        .map(|d| d.span().start)
+        .collect();
     let spec = c.run(&file);
     diags.extend(c.diags);
     let spec = if diags.has_errors() { None } else { spec };
@@ -202,6 +207,9 @@ pub(crate) struct Checker<'a> {
     /// Part of the file was lost to a syntax error: diagnostics about what is missing
     /// (items, pairs, uses) would only be echoes of it, so they are not reported.
     pub(crate) after_syntax_error: bool,
+    /// Where the parser found an unknown unit (`24.5°`): the number before it, read
+    /// without a unit, is not also reported as missing one.
+    unknown_units: Vec<usize>,
     /// `--backend`: replaces the built-in backend of every test.
     backend_override: Option<Backend>,
 }
@@ -219,6 +227,7 @@ impl<'a> Checker<'a> {
             conditions: IndexMap::new(),
             condition_spans: IndexMap::new(),
             after_syntax_error: false,
+            unknown_units: Vec::new(),
             backend_override: None,
         }
     }
@@ -232,6 +241,9 @@ impl<'a> Checker<'a> {
                 | Code::UnusedInteraction
         );
         if self.after_syntax_error && echo {
+            return;
+        }
+        if d.code == Code::MissingUnit && self.unknown_units.contains(&d.span().end) {
             return;
         }
         self.diags.push(d);

@@ -237,6 +237,9 @@ pub struct RecordedTable {
 pub struct Condition {
     pub dim: Dim,
     pub values: Vec<f64>,
+    /// The unit the spec wrote the first value in (for messages; empty when none).
+    #[serde(skip)]
+    pub unit: String,
 }
 
 pub type Vec3 = [Val; 3];
@@ -339,6 +342,12 @@ pub struct RunControl {
     /// Simulated time limit, s.
     pub max_time: Val,
     pub settle: Option<Settle>,
+    /// Ends when a response has stopped changing (`end converged(...)`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub converge: Option<Converge>,
+    /// Where particles are removed (`sink`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sink: Option<Sink>,
     /// Neighbour-grid cell size as a multiple of the largest particle radius.
     pub grid: f64,
     /// m/s²
@@ -359,6 +368,37 @@ pub struct Settle {
     /// Settled when the RMS particle speed stays below `speed` (m/s) for `window` (s).
     pub speed: f64,
     pub window: f64,
+    /// Over the particles in/on this body (`settled(on plate)`); `None`: in/on the bodies
+    /// the test's responses measure, or every particle when a response measures no body.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub on: Option<SettleOn>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SettleOn {
+    /// The column over a body (its volume, unbounded above).
+    Body(String),
+    /// Every particle (`settled(on all)`).
+    All,
+}
+
+/// `end converged(RESPONSE, within TOL, over T, max T)`: the run ends when the response,
+/// measured every `over / 10`, has varied by at most `within` (SI) over the last `over` s.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Converge {
+    pub response: String,
+    pub within: f64,
+    pub over: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Sink {
+    /// Bodies whose centre falls below this height (m) are removed.
+    Below { z: Val },
+    /// Bodies whose centre enters this region are removed.
+    Region { region: Region },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

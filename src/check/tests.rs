@@ -84,6 +84,7 @@ impl Checker<'_> {
         let mut factory_spans: IndexMap<String, Span> = IndexMap::new();
         let mut run = None;
         let mut run_span: Option<Span> = None;
+        let mut run_block: Option<&ast::Block> = None;
         let mut responses = IndexMap::new();
         let mut backend = Some(Backend::Builtin);
         let mut backend_span: Option<Span> = None;
@@ -124,7 +125,8 @@ impl Checker<'_> {
                         continue;
                     }
                     run_span = Some(*span);
-                    run = self.run_control(block);
+                    run = self.run_control(block, &bodies, &body_spans);
+                    run_block = Some(block);
                 }
                 TestItem::Response { name, call, .. } => {
                     if let Some(first) = response_spans.get(&name.name) {
@@ -187,6 +189,17 @@ impl Checker<'_> {
                 TestItem::Body { .. } | TestItem::Condition { .. } => {}
             }
         }
+        let mut bad_end = false;
+        if let (Some(run), Some(block)) = (run.as_mut(), run_block) {
+            if let Some(p) = block.get("end") {
+                if let ValueKind::Call(c) = &p.value.kind {
+                    if c.name.name == "converged" {
+                        run.converge = self.converge(c, &responses, &response_spans);
+                        bad_end = run.converge.is_none();
+                    }
+                }
+            }
+        }
         if let (Some(o), Some(Backend::Builtin)) = (&self.backend_override, &backend) {
             backend = Some(o.clone());
         }
@@ -224,18 +237,25 @@ impl Checker<'_> {
                 .help("add `response angle = repose_angle(on BODY)`"),
             );
         }
-        self.geometry_checks(
-            tname,
-            &bodies,
-            &body_spans,
-            &factories,
-            &factory_spans,
-            &responses,
-            &response_spans,
-        );
+        // A body that failed (its own error, or a material lost to a syntax error) is
+        // missing here: a region or container check against the rest would be an echo.
+        if bodies.len() == body_spans.len() {
+            self.geometry_checks(
+                tname,
+                &bodies,
+                &body_spans,
+                &factories,
+                &factory_spans,
+                &responses,
+                &response_spans,
+            );
+        }
         let conditions = std::mem::take(&mut self.conditions);
         self.condition_spans.clear();
-        if self.diags.error_count() > errors_before {
+        // A body missing without an error of its own lost its material to a syntax error:
+        // the test is incomplete, and what refers to it would only echo that.
+        let incomplete = bodies.len() < body_spans.len();
+        if self.diags.error_count() > errors_before || bad_end || incomplete {
             return None;
         }
         Some(Test {
@@ -469,11 +489,12 @@ impl Checker<'_> {
             );
             return None;
         }
-        let dim = match &values[0].kind {
-            ValueKind::Number { unit: Some(u), .. } => {
-                crate::units::parse_unit(&u.text).map_or(Dim::NONE, |(_, d)| d)
-            }
-            _ => Dim::NONE,
+        let (dim, unit) = match &values[0].kind {
+            ValueKind::Number { unit: Some(u), .. } => (
+                crate::units::parse_unit(&u.text).map_or(Dim::NONE, |(_, d)| d),
+                u.text.clone(),
+            ),
+            _ => (Dim::NONE, String::new()),
         };
         let mut out = Vec::new();
         for v in values {
@@ -495,7 +516,11 @@ impl Checker<'_> {
             }
             out.push(x);
         }
-        Some(Condition { dim, values: out })
+        Some(Condition {
+            dim,
+            values: out,
+            unit,
+        })
     }
 
     fn body(
@@ -1084,8 +1109,17 @@ impl Checker<'_> {
         }
     }
 
-    fn run_control(&mut self, block: &ast::Block) -> Option<RunControl> {
-        let props = self.props(block, &["timestep", "end", "grid", "gravity"], "run");
+    fn run_control(
+        &mut self,
+        block: &ast::Block,
+        bodies: &IndexMap<String, Body>,
+        body_spans: &IndexMap<String, Span>,
+    ) -> Option<RunControl> {
+        let props = self.props(
+            block,
+            &["timestep", "end", "grid", "gravity", "sink"],
+            "run",
+        );
         let timestep = match props.get("timestep") {
             None => Some(Timestep::Rayleigh(0.2)),
             Some(p) => match &p.value.kind {
@@ -1100,8 +1134,34 @@ impl Checker<'_> {
         let (max_time, settle) = match self.required(&props, "end", "run", "settled(max 4 s)") {
             None => (None, None),
             Some(p) => match &p.value.kind {
+                ValueKind::Call(c) if c.name.name == "converged" => {
+                    // The response and its tolerance are checked with the responses.
+                    let max = self.arg(c, "max", "converged", "10 s").and_then(|a| {
+                        self.val(
+                            &a.value,
+                            Dim::TIME,
+                            Bounds::POSITIVE,
+                            "end time",
+                            Refs::Conditions,
+                        )
+                    });
+                    (max, None)
+                }
                 ValueKind::Call(c) if c.name.name == "settled" => {
-                    self.args_only(c, &["max", "speed", "window"], "settled");
+                    self.args_only(c, &["max", "speed", "window", "on"], "settled");
+                    let on = match c.named("on") {
+                        None => Some(None),
+                        Some(a)
+                            if a.value.as_ident().is_some_and(|i| {
+                                i.name == "all" && !body_spans.contains_key("all")
+                            }) =>
+                        {
+                            Some(Some(SettleOn::All))
+                        }
+                        Some(a) => self
+                            .body_ref(&a.value, bodies, body_spans)
+                            .map(|b| Some(SettleOn::Body(b))),
+                    };
                     let max = self.arg(c, "max", "settled", "4 s").and_then(|a| {
                         self.val(
                             &a.value,
@@ -1130,7 +1190,8 @@ impl Checker<'_> {
                         max,
                         speed
                             .zip(window)
-                            .map(|(speed, window)| Settle { speed, window }),
+                            .zip(on)
+                            .map(|((speed, window), on)| Settle { speed, window, on }),
                     )
                 }
                 _ => (
@@ -1164,12 +1225,124 @@ impl Checker<'_> {
         if ended_by_settling && settle.is_none() {
             return None;
         }
+        let sink = match props.get("sink") {
+            None => None,
+            Some(p) => Some(match &p.value.kind {
+                ValueKind::Call(_) | ValueKind::Path(_) => Sink::Region {
+                    region: self.sink_region(&p.value, bodies, body_spans)?,
+                },
+                _ => Sink::Below {
+                    z: self.val(
+                        &p.value,
+                        Dim::LENGTH,
+                        Bounds::ANY,
+                        "sink height",
+                        Refs::Conditions,
+                    )?,
+                },
+            }),
+        };
         Some(RunControl {
             timestep: timestep?,
             max_time: max_time?,
             settle,
+            converge: None,
+            sink,
             grid: grid?,
             gravity: gravity?,
+        })
+    }
+
+    /// `sink box(...)` or `sink cylinder(...)`: a region bodies are removed in.
+    fn sink_region(
+        &mut self,
+        v: &ast::Value,
+        bodies: &IndexMap<String, Body>,
+        spans: &IndexMap<String, Span>,
+    ) -> Option<Region> {
+        match self.region(v, bodies, spans)? {
+            Region::TopOf { .. } => {
+                self.err(
+                    Diagnostic::new(Code::WrongValue, v.span, "a sink is a height or a region")
+                        .label("the top of a body is where particles come in")
+                        .help(
+                            "write `sink -10 mm` (below a height) or `sink box(min ..., max ...)`",
+                        ),
+                );
+                None
+            }
+            r => Some(r),
+        }
+    }
+
+    /// `end converged(RESPONSE, within TOL, over T, max T)`, its response among the
+    /// test's.
+    fn converge(
+        &mut self,
+        c: &ast::Call,
+        responses: &IndexMap<String, Response>,
+        spans: &IndexMap<String, Span>,
+    ) -> Option<Converge> {
+        self.args_allowed(c, &["within", "over", "max"], "converged", 1);
+        let Some(first) = c.positional().next() else {
+            self.err(
+                Diagnostic::new(Code::MissingProperty, c.span, "converged names no response")
+                    .label("which response?")
+                    .help("write `converged(angle, within 0.2 deg, over 0.5 s, max 10 s)`"),
+            );
+            return None;
+        };
+        let Some(id) = first.value.as_ident() else {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    first.value.span,
+                    format!("expected a response name, found {}", first.value.describe()),
+                )
+                .label("not a name")
+                .help("name a response of this test"),
+            );
+            return None;
+        };
+        if !spans.contains_key(&id.name) {
+            let names: Vec<&str> = spans.keys().map(String::as_str).collect();
+            self.unknown(
+                Code::UnknownName,
+                "response",
+                id,
+                &names,
+                "define it in the test: `response angle = repose_angle(on plate)`",
+            );
+            return None;
+        }
+        let resp = responses.get(&id.name)?;
+        if matches!(resp, Response::DischargeRate { .. }) {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    id.span,
+                    format!("`{}` is a discharge rate, measured over a window", id.name),
+                )
+                .label("not a measure of one instant")
+                .help("converge on a response of the state: a repose angle, a pile height, a mass"),
+            );
+            return None;
+        }
+        let within = self.arg(c, "within", "converged", "0.2 deg").and_then(|a| {
+            self.bounded(
+                &a.value,
+                resp.dim(),
+                Bounds::POSITIVE,
+                "convergence tolerance",
+            )
+        });
+        let over = self.arg(c, "over", "converged", "0.5 s").and_then(|a| {
+            self.bounded(&a.value, Dim::TIME, Bounds::POSITIVE, "convergence window")
+        });
+        Some(Converge {
+            response: id.name.clone(),
+            within: within?,
+            over: over?,
         })
     }
 

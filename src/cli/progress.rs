@@ -97,6 +97,7 @@ impl Progress {
                 done,
                 total,
                 failed,
+                note,
                 ..
             } => {
                 if let Ok(mut clocks) = self.clocks.lock() {
@@ -105,11 +106,14 @@ impl Progress {
                 if let Some(bar) = slot.as_ref() {
                     bar.set_length(total as u64);
                     bar.set_position(done as u64);
-                    if failed {
-                        bar.println(format!(
-                            "{stage}: run {} failed",
-                            &hash[..hash.len().min(12)]
-                        ));
+                    let run = &hash[..hash.len().min(12)];
+                    match (failed, note) {
+                        (true, Some(why)) => {
+                            bar.println(format!("{stage}: run {run} failed: {why}"))
+                        }
+                        (true, None) => bar.println(format!("{stage}: run {run} failed")),
+                        (false, Some(note)) => bar.println(format!("{stage}: run {run} {note}")),
+                        (false, None) => {}
                     }
                 }
             }
@@ -164,10 +168,12 @@ fn lines(e: Event) {
             total,
             wall_s,
             failed,
+            note,
             ..
         } => eprintln!(
-            "  {stage} {done}/{total}{} ({wall_s:.1} s)",
-            if failed { " failed" } else { "" }
+            "  {stage} {done}/{total}{} ({wall_s:.1} s){}",
+            if failed { " failed" } else { "" },
+            note.map(|n| format!(": {n}")).unwrap_or_default()
         ),
         Event::Note { stage, message } => eprintln!("  {stage}: {message}"),
         Event::RunStarted { .. } | Event::StageFinished { .. } => {}

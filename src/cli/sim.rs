@@ -2,8 +2,10 @@
 
 use super::Format;
 use crate::check;
+use crate::dem::end::Ended;
 use crate::run::{self, builtin, liggghts};
 use crate::units::{parse_unit, Dim};
+use indexmap::IndexMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -15,7 +17,9 @@ pub struct Args {
     /// Which test to run (default: the first)
     #[arg(long)]
     pub test: Option<String>,
-    /// A condition value, e.g. `drop_height=100mm` (default: each condition's first value)
+    /// A condition value, e.g. `drop_height=100mm`: any value of the condition's dimension,
+    /// a bare number in the unit of its declared values (default: each condition's first
+    /// value)
     #[arg(long = "condition", value_name = "NAME=VALUE")]
     pub conditions: Vec<String>,
     /// A parameter value in the unit of its range (or with a unit: `x8=300mJ/m2`);
@@ -58,6 +62,62 @@ pub(crate) fn assignment(
     let name = name.trim();
     let (dim, default_unit) = unit_of(name).ok_or_else(|| format!("`{name}`: no such name"))?;
     let x = quantity(value, dim, &default_unit).map_err(|e| format!("`{text}`: {e}"))?;
+    Ok((name.to_string(), x))
+}
+
+/// `--condition NAME=VALUE[UNIT]` → (name, SI value): any value of the condition's
+/// dimension, a bare number in the unit of its declared values. A refusal names the
+/// condition's dimension and its declared values in their unit; a value that is not
+/// declared is taken, with a note on stderr.
+fn condition(text: &str, test: &str, t: &check::Test) -> Result<(String, f64), String> {
+    let (name, value) = text
+        .split_once('=')
+        .ok_or_else(|| format!("`{text}`: expected NAME=VALUE"))?;
+    let name = name.trim();
+    let Some(c) = t.conditions.get(name) else {
+        let names: Vec<&str> = t.conditions.keys().map(String::as_str).collect();
+        return Err(if names.is_empty() {
+            format!("`{name}`: test `{test}` has no conditions")
+        } else {
+            format!(
+                "`{name}`: no such condition; conditions of `{test}`: {}",
+                names.join(", ")
+            )
+        });
+    };
+    let factor = parse_unit(&c.unit).map_or(1.0, |(f, _)| f);
+    let declared = c
+        .values
+        .iter()
+        .map(|v| {
+            let x = crate::report::short(v / factor);
+            if c.unit.is_empty() {
+                x
+            } else {
+                format!("{x} {}", c.unit)
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let x = quantity(value, c.dim, &c.unit).map_err(|e| {
+        format!(
+            "`{text}`: {e} (`{name}` is {}; declared values: {declared})",
+            c.dim.name()
+        )
+    })?;
+    if !x.is_finite() {
+        return Err(format!("`{text}`: not a finite value"));
+    }
+    if !c
+        .values
+        .iter()
+        .any(|v| (v - x).abs() <= 1e-9 * v.abs().max(1e-300))
+    {
+        eprintln!(
+            "note: {name} = {} is not one of its declared values ({declared}): this run lies outside the design",
+            value.trim()
+        );
+    }
     Ok((name.to_string(), x))
 }
 
@@ -150,7 +210,7 @@ pub fn run(args: &Args) -> ExitCode {
     let at: Result<Vec<_>, _> = args
         .conditions
         .iter()
-        .map(|s| assignment(s, |n| t.conditions.get(n).map(|c| (c.dim, String::new()))))
+        .map(|s| condition(s, &test, t))
         .collect();
     let (set, at) = match (set, at) {
         (Ok(s), Ok(a)) => (s, a),
@@ -229,23 +289,26 @@ pub fn run(args: &Args) -> ExitCode {
             }
         }
     }
-    let dims: Vec<Dim> = t.responses.values().map(|r| r.dim()).collect();
+    let dims: IndexMap<&String, Dim> = t.responses.iter().map(|(n, r)| (n, r.dim())).collect();
     match args.format {
         Format::Json => {
-            let display: indexmap::IndexMap<&String, String> = out
+            let display: IndexMap<&String, String> = out
                 .responses
                 .iter()
-                .zip(&dims)
-                .map(|((n, v), d)| (n, display(*v, *d)))
+                .filter_map(|(n, v)| dims.get(n).map(|d| (n, display(*v, *d))))
                 .collect();
             let json = serde_json::json!({
                 "test": test,
                 "responses": out.responses,
                 "uncertainties": out.uncertainties,
                 "display": display,
+                "failed": out.failed,
                 "particles": out.particles,
                 "steps": out.steps,
                 "simulated_s": out.simulated_s,
+                "ended": out.ended,
+                "in_flight": out.in_flight,
+                "removed": out.removed,
                 "wall_s": wall_s,
                 "seed": seed,
                 "fidelity": fidelity,
@@ -263,21 +326,61 @@ pub fn run(args: &Args) -> ExitCode {
             );
         }
         Format::Human => {
+            let ended = match out.ended {
+                Ended::Settled => ", settled",
+                Ended::Converged => ", converged",
+                Ended::Unsettled => ", UNSETTLED at its maximum time",
+                Ended::EndTime => "",
+            };
             println!(
-                "test {test}: {} particles, {} steps, {:.3} s simulated in {:.1} s",
+                "test {test}: {} particles, {} steps, {:.3} s simulated in {:.1} s{ended}",
                 out.particles, out.steps, out.simulated_s, wall_s
             );
-            for ((name, v), d) in out.responses.iter().zip(&dims) {
-                let unc = out
-                    .uncertainties
-                    .get(name)
-                    .map(|u| format!(" ± {}", display(*u, *d)))
-                    .unwrap_or_default();
-                println!("  {name} = {}{unc}", display(*v, *d));
+            for (name, r) in &t.responses {
+                let d = r.dim();
+                match (out.responses.get(name), out.failed.get(name)) {
+                    (Some(v), _) => {
+                        let unc = out
+                            .uncertainties
+                            .get(name)
+                            .map(|u| format!(" ± {}", display(*u, d)))
+                            .unwrap_or_default();
+                        println!("  {name} = {}{unc}", display(*v, d));
+                    }
+                    (None, Some(why)) => println!("  {name}: failed: {why}"),
+                    (None, None) => {}
+                }
+            }
+            if out.in_flight > 0 {
+                println!(
+                    "  {} particle(s) still in flight (faster than {} m/s, touching nothing) left out of the responses",
+                    out.in_flight,
+                    crate::dem::response::FLIGHT_SPEED
+                );
+            }
+            if out.removed > 0 {
+                println!("  {} particle(s) removed by the sink", out.removed);
             }
         }
     }
-    ExitCode::SUCCESS
+    if out.ended == Ended::Unsettled && !matches!(args.format, Format::Json) {
+        eprintln!(
+            "warning: the run reached its maximum time ({:.3} s) before settling: its responses may still be moving",
+            out.simulated_s
+        );
+    }
+    if out.failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        if !matches!(args.format, Format::Json) {
+            eprintln!(
+                "error: {} of {} response(s) could not be measured",
+                out.failed.len(),
+                t.responses.len()
+            );
+        }
+        ExitCode::from(1)
+    }
 }
 
 pub use crate::run::store::write_atomic;

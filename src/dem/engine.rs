@@ -84,6 +84,19 @@ pub fn simulate_watched(
     sim.run()
 }
 
+/// [`simulate_watched`], also ending when `end` (asked every millisecond of simulated
+/// time) says so: the end criteria of [`super::end`].
+pub fn simulate_until(
+    scene: &Scene,
+    opts: &RunOptions,
+    clock: &Clock,
+    end: &mut (dyn FnMut(&mut Simulation) -> bool + Send),
+) -> Result<SimResult, SimError> {
+    let mut sim = Simulation::new(scene, opts)?;
+    sim.clock = Some(clock.clone());
+    sim.run_until(end)
+}
+
 /// The simulated time of a running simulation, readable from another thread. The engine
 /// writes it about every millisecond of simulated time: one relaxed atomic store, which
 /// nothing in the step reads back.
@@ -264,6 +277,9 @@ pub struct Simulation {
     next_id: u64,
     settle_since: Option<f64>,
     settled: bool,
+    /// After [`Simulation::remove_bodies`]: for each sphere now, its index in the pair
+    /// arrays (`u32::MAX`: none), until the next rebuild carries the histories over.
+    removed_map: Option<Vec<u32>>,
     threads: usize,
     pool: Arc<rayon::ThreadPool>,
     snapshot_every: Option<f64>,
@@ -563,6 +579,7 @@ impl Simulation {
             next_id: 0,
             settle_since: None,
             settled: false,
+            removed_map: None,
             threads: opts.threads,
             pool: Arc::new(pool),
             snapshot_every: opts.snapshot_every,
@@ -800,6 +817,74 @@ impl Simulation {
 
     /// Runs to the end time or until settled; returns the final state and stats.
     pub fn run(&mut self) -> Result<SimResult, SimError> {
+        self.run_until(&mut |_| false)
+    }
+
+    /// Whether every factory has inserted all it will.
+    pub fn factories_done(&self) -> bool {
+        self.factories.iter().all(|f| f.done)
+    }
+
+    /// The bodies in storage order (not creation order; see [`Simulation::bodies`]).
+    pub fn body_states(&self) -> impl Iterator<Item = BodyState> + '_ {
+        self.bodies.iter().map(|b| BodyState {
+            id: b.id,
+            template: b.template as usize,
+            position: b.x,
+            velocity: b.v,
+            angular_velocity: b.w,
+            angular_momentum: b.l,
+            orientation: b.q,
+            mass: b.mass,
+            inertia: b.inertia,
+        })
+    }
+
+    /// Removes the bodies `doomed` selects (a sink, as LIGGGHTS deletes lost atoms) with
+    /// their spheres, contacts and wall histories; returns (how many, their mass in kg).
+    /// The neighbour lists are rebuilt at the next step, the other contacts' histories
+    /// carried over.
+    pub fn remove_bodies(&mut self, doomed: &dyn Fn(&BodyState) -> bool) -> (usize, f64) {
+        let gone: Vec<bool> = self.body_states().map(|b| doomed(&b)).collect();
+        if !gone.contains(&true) {
+            return (0, 0.0);
+        }
+        let before = self.removed_map.take();
+        let (mut n, mut mass) = (0, 0.0);
+        let mut bodies = Vec::with_capacity(self.bodies.len());
+        let mut old_of_new: Vec<u32> = Vec::with_capacity(self.pr.len());
+        for (b, gone) in self.bodies.iter().zip(&gone) {
+            if *gone {
+                n += 1;
+                mass += b.mass;
+                continue;
+            }
+            let mut b = b.clone();
+            let first = old_of_new.len() as u32;
+            old_of_new.extend(b.first..b.first + b.count);
+            b.first = first;
+            bodies.push(b);
+        }
+        self.adopt(bodies, &old_of_new);
+        // Two removals before a rebuild: compose, so the map still points into the pair
+        // arrays of the last rebuild.
+        self.removed_map = Some(match before {
+            Some(m) => old_of_new
+                .iter()
+                .map(|&o| m.get(o as usize).copied().unwrap_or(u32::MAX))
+                .collect(),
+            None => old_of_new,
+        });
+        self.need_rebuild = true;
+        (n, mass)
+    }
+
+    /// Runs to the end time, until settled, or until `end` (asked about every millisecond
+    /// of simulated time, after the built-in settle check) says the run is done.
+    pub fn run_until(
+        &mut self,
+        done: &mut (dyn FnMut(&mut Simulation) -> bool + Send),
+    ) -> Result<SimResult, SimError> {
         let end = self.scene.run.end_time;
         let settle = self.scene.run.settle;
         let check = ((1e-3 / self.p.dt).round() as u64).max(1);
@@ -827,6 +912,9 @@ impl Simulation {
                     if self.steps % check == 0 && self.settle_check(s.threshold, s.window) {
                         break;
                     }
+                }
+                if self.steps % check == 0 && done(self) {
+                    break;
                 }
             }
             Ok(())
@@ -1245,9 +1333,18 @@ impl Simulation {
             let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1));
             morton3(c[0] as u64, c[1] as u64, c[2] as u64) as usize
         };
-        let mut old_of_new: Option<Vec<u32>> = None;
+        // Spheres removed since the last rebuild: their pairs' indices moved.
+        let removed = self.removed_map.take().map(|mut m| {
+            m.resize(ns, u32::MAX);
+            m
+        });
+        let mut old_of_new: Option<Vec<u32>> = removed.clone();
         if ns > 0 && (self.rebuilds % SORT_EVERY == 1) {
-            old_of_new = Some(self.spatial_sort(&morton_of));
+            let sorted = self.spatial_sort(&morton_of);
+            old_of_new = Some(match &removed {
+                Some(m) => sorted.iter().map(|&k| m[k as usize]).collect(),
+                None => sorted,
+            });
         }
         let ncell = dims[0] * dims[1] * dims[2];
         let mut cstart = vec![0u32; ncell + 1];
@@ -1547,22 +1644,32 @@ impl Simulation {
             b.first = first;
             bodies.push(b);
         }
+        self.adopt(bodies, &old_of_new);
+        old_of_new
+    }
+
+    /// Takes `bodies` (reordered or fewer) with their spheres: sphere `k` now is sphere
+    /// `old_of_new[k]` before. The rebuild's own arrays (skins, wall masks, build
+    /// positions) follow too, so the state is whole until it runs.
+    fn adopt(&mut self, bodies: Vec<Body>, old_of_new: &[u32]) {
         fn perm<T: Copy>(v: &[T], m: &[u32]) -> Vec<T> {
             m.iter().map(|&o| v[o as usize]).collect()
         }
-        self.pr = perm(&self.pr, &old_of_new);
-        self.vel = perm(&self.vel, &old_of_new);
-        self.omg = perm(&self.omg, &old_of_new);
-        self.mbody = perm(&self.mbody, &old_of_new);
-        self.mat = perm(&self.mat, &old_of_new);
-        self.off = perm(&self.off, &old_of_new);
+        self.pr = perm(&self.pr, old_of_new);
+        self.vel = perm(&self.vel, old_of_new);
+        self.omg = perm(&self.omg, old_of_new);
+        self.mbody = perm(&self.mbody, old_of_new);
+        self.mat = perm(&self.mat, old_of_new);
+        self.off = perm(&self.off, old_of_new);
+        self.x_build = perm(&self.x_build, old_of_new);
+        self.sskin = perm(&self.sskin, old_of_new);
+        self.wall_mask = perm(&self.wall_mask, old_of_new);
         self.sbody = bodies
             .iter()
             .enumerate()
             .flat_map(|(k, b)| std::iter::repeat_n(k as u32, b.count as usize))
             .collect();
         self.bodies = bodies;
-        old_of_new
     }
 
     // ----------------------------------------------------------------- insertion

@@ -4,6 +4,7 @@
 //! Build a [`Scene`] (SI units), then either call [`simulate`] or drive a
 //! [`Simulation`] step by step. See `docs/engine.md` for the model and its conventions.
 pub mod contact;
+pub mod end;
 pub mod engine;
 pub mod geometry;
 pub mod response;
@@ -14,7 +15,8 @@ pub mod snapshot;
 pub mod vtk;
 
 pub use engine::{
-    simulate, simulate_watched, BodyState, Clock, SimError, SimResult, Simulation, Stats,
+    simulate, simulate_until, simulate_watched, BodyState, Clock, SimError, SimResult, Simulation,
+    Stats,
 };
 pub use scene::{
     ContactModel, Factory, FactoryItem, Interaction, Material, PlacedParticle, Region, Rolling,

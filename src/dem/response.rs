@@ -145,6 +145,89 @@ fn checked_bodies(snap: &Snapshot) -> Result<()> {
     Ok(())
 }
 
+/// A body faster than this (m/s) and touching no other body is in flight: on its way to
+/// the pile or bouncing off it, not part of it (10 × the default settling speed).
+pub const FLIGHT_SPEED: f64 = 0.05;
+
+/// Two spheres closer than this multiple of their radii's sum count as touching.
+const TOUCH: f64 = 1.05;
+
+/// The snapshot without the bodies still in flight — faster than `speed` (m/s) with no
+/// sphere within 5 % of touching a sphere of another body — and how many were left out.
+/// A body sliding alone on a wall counts as in flight (walls are not in a snapshot).
+pub fn without_flying(snap: &Snapshot, speed: f64) -> (Snapshot, usize) {
+    let fast: Vec<bool> = snap
+        .bodies
+        .iter()
+        .map(|b| b.velocity.iter().map(|v| v * v).sum::<f64>() > speed * speed)
+        .collect();
+    if !fast.contains(&true) {
+        return (snap.clone(), 0);
+    }
+    let r_max = snap.spheres.iter().map(|s| s.radius).fold(0.0, f64::max);
+    let h = 2.0 * TOUCH * r_max;
+    if !(h.is_finite() && h > 0.0) || snap.spheres.iter().any(|s| !finite(&s.centre)) {
+        return (snap.clone(), 0);
+    }
+    let cell = |c: &[f64; 3]| c.map(|x| (x / h).floor() as i64);
+    let mut grid: std::collections::HashMap<[i64; 3], Vec<usize>> =
+        std::collections::HashMap::new();
+    for (k, s) in snap.spheres.iter().enumerate() {
+        grid.entry(cell(&s.centre)).or_default().push(k);
+    }
+    let touching = |s: &SphereSnap| {
+        let c = cell(&s.centre);
+        (-1..=1).any(|dx| {
+            (-1..=1).any(|dy| {
+                (-1..=1).any(|dz| {
+                    grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                        .is_some_and(|v| {
+                            v.iter().any(|&j| {
+                                let o = &snap.spheres[j];
+                                let d2: f64 =
+                                    (0..3).map(|k| (o.centre[k] - s.centre[k]).powi(2)).sum();
+                                let reach = TOUCH * (o.radius + s.radius);
+                                o.body != s.body && d2 < reach * reach
+                            })
+                        })
+                })
+            })
+        })
+    };
+    let mut flying = fast.clone();
+    for s in &snap.spheres {
+        let b = s.body as usize;
+        if flying.get(b).copied().unwrap_or(false) && touching(s) {
+            flying[b] = false;
+        }
+    }
+    let mut new_index = vec![u32::MAX; snap.bodies.len()];
+    let mut bodies = Vec::with_capacity(snap.bodies.len());
+    for (k, b) in snap.bodies.iter().enumerate() {
+        if !flying[k] {
+            new_index[k] = bodies.len() as u32;
+            bodies.push(*b);
+        }
+    }
+    let spheres = snap
+        .spheres
+        .iter()
+        .filter_map(|s| {
+            let k = *new_index.get(s.body as usize)?;
+            (k != u32::MAX).then_some(SphereSnap { body: k, ..*s })
+        })
+        .collect();
+    let left_out = snap.bodies.len() - bodies.len();
+    (
+        Snapshot {
+            time: snap.time,
+            spheres,
+            bodies,
+        },
+        left_out,
+    )
+}
+
 /// Total mass (kg) of the bodies whose centre of mass lies in `region`; 0 when none does.
 /// Errors on a snapshot with no bodies.
 pub fn mass_in_region(snap: &Snapshot, region: &Region) -> Result<f64> {

@@ -419,6 +419,29 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
         out.push(Block::Heading(2, "Stopped".into()));
         out.push(para(why.clone()));
     }
+    // Runs that reached their maximum time unsettled: their responses may still be moving.
+    let unsettled: Vec<Vec<Inline>> = c
+        .runs
+        .iter()
+        .filter(|r| r.unsettled)
+        .map(|r| {
+            vec![
+                t(format!(
+                    "{} run {} ({}, seed {}): ",
+                    r.stage, r.run, r.test, r.seed
+                )),
+                Inline::Code(r.hash[..r.hash.len().min(12)].to_string()),
+            ]
+        })
+        .collect();
+    if !unsettled.is_empty() {
+        out.push(Block::Heading(2, "Unsettled runs".into()));
+        out.push(para(format!(
+            "{} run(s) reached their maximum time before settling (their `end settled(...)` or `converged(...)` criterion unmet): a longer `max`, a `sink`, or `settled(on ...)` over what is measured may let them settle.",
+            unsettled.len()
+        )));
+        out.push(Block::List(unsettled));
+    }
     out
 }
 

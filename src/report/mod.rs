@@ -109,7 +109,7 @@ pub fn runs_csv(c: &Campaign) -> String {
     for r in &responses {
         s += &format!(",{r}");
     }
-    s += ",status,cached,wall_s,hash\n";
+    s += ",status,unsettled,cached,wall_s,hash\n";
     for r in &c.runs {
         let _ = write!(s, "{},{},{},{}", r.stage, r.run, r.test, r.seed);
         for f in &factors {
@@ -133,7 +133,12 @@ pub fn runs_csv(c: &Campaign) -> String {
         } else {
             r.status.clone()
         };
-        let _ = writeln!(s, ",{status},{},{:.3},{}", r.cached, r.wall_s, r.hash);
+        // `true`: the run reached its maximum time unsettled.
+        let _ = writeln!(
+            s,
+            ",{status},{},{},{:.3},{}",
+            r.unsettled, r.cached, r.wall_s, r.hash
+        );
     }
     s
 }

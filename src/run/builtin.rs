@@ -3,6 +3,7 @@
 
 use super::{resolve, RunRequest};
 use crate::check::{self, BodyShape, Caps, Region as SpecRegion, Response, Spec};
+use crate::dem::end::{self, End, Ended};
 use crate::dem::geometry::{BoxWall, Cone, Cylinder, Mesh, Motion, Plane, Surface};
 use crate::dem::response::{self, BulkVolume, Region, ReposeOptions};
 use crate::dem::snapshot::Snapshot;
@@ -21,9 +22,18 @@ pub struct RunOutput {
     /// Uncertainty of a response where the response function gives one (e.g. the standard
     /// uncertainty of the repose angle: sector spread and flank-fit error), SI.
     pub uncertainties: IndexMap<String, f64>,
+    /// Responses that could not be measured, with the reason, in the test's order. The
+    /// others are still in `responses`.
+    pub failed: IndexMap<String, String>,
     pub particles: usize,
     pub steps: u64,
     pub simulated_s: f64,
+    /// Why the run ended: `Unsettled` when it reached its maximum time unsettled.
+    pub ended: Ended,
+    /// Bodies still in flight at the end, which the responses left out.
+    pub in_flight: usize,
+    /// Bodies a sink removed.
+    pub removed: usize,
     pub final_snapshot: Snapshot,
 }
 
@@ -513,7 +523,20 @@ fn run_sampled(
         seed: req.seed,
         snapshot_every: every,
     };
-    let result = dem::simulate_watched(&scene, &opts, clock)?;
+    let test = &spec.tests[&req.test];
+    let mut end = end_criteria(test, req)?;
+    let mut scene = scene;
+    if end.is_active() {
+        // The settling of the scene (every particle) gives way to the test's own criteria.
+        scene.run.settle = None;
+    }
+    let result = dem::simulate_until(&scene, &opts, clock, &mut |sim| end.check(sim))?;
+    let ended = match (end.is_active(), scene.run.settle, result.stats.settled) {
+        (true, ..) => end.ended(),
+        (false, Some(_), true) => Ended::Settled,
+        (false, Some(_), false) => Ended::Unsettled,
+        (false, None, _) => Ended::EndTime,
+    };
     // The snapshots a run without frames would have kept: every `own_stride`-th.
     let own: Vec<&Snapshot> = result
         .snapshots
@@ -521,7 +544,7 @@ fn run_sampled(
         .skip(own_stride - 1)
         .step_by(own_stride)
         .collect();
-    let (responses, uncertainties) = responses(spec, req, &result.snapshot, &own)?;
+    let measured = responses(spec, req, &result.snapshot, &own)?;
     let frames: Vec<Snapshot> = match frames_every {
         Some(_) => result
             .snapshots
@@ -533,11 +556,15 @@ fn run_sampled(
     };
     Ok((
         RunOutput {
-            responses,
-            uncertainties,
+            responses: measured.values,
+            uncertainties: measured.uncertainties,
+            failed: measured.failed,
             particles: result.snapshot.bodies.len(),
             steps: result.stats.steps,
             simulated_s: result.snapshot.time,
+            ended,
+            in_flight: measured.in_flight,
+            removed: end.removed,
             final_snapshot: result.snapshot,
         },
         frames,
@@ -556,11 +583,24 @@ pub fn snapshot_every(test: &check::Test) -> Option<f64> {
         .fold(None, |a: Option<f64>, b| Some(a.map_or(b, |a| a.min(b))))
 }
 
-/// Response values and their uncertainties (SI, by response name, in the test's order).
-pub type Responses = (IndexMap<String, f64>, IndexMap<String, f64>);
+/// What a run measured (SI, by response name, in the test's order): each response fails
+/// alone, with its reason.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Responses {
+    pub values: IndexMap<String, f64>,
+    /// The uncertainty of a response where its function gives one.
+    pub uncertainties: IndexMap<String, f64>,
+    /// Responses that could not be measured, and why.
+    pub failed: IndexMap<String, String>,
+    /// Bodies in flight at the end (see [`response::without_flying`]), left out of the
+    /// responses of the particle state (repose angle, pile height, mass, bulk density).
+    pub in_flight: usize,
+}
 
 /// The test's responses from the final particle state `snap` and the intermediate
-/// `snapshots` (time order) of a run of `req`, whichever engine produced them.
+/// `snapshots` (time order) of a run of `req`, whichever engine produced them. A
+/// response that cannot be measured is recorded in [`Responses::failed`]; the others
+/// are still measured. Errors only for a request naming no test of the spec.
 pub fn responses<S: Borrow<Snapshot>>(
     spec: &Spec,
     req: &RunRequest,
@@ -571,81 +611,187 @@ pub fn responses<S: Borrow<Snapshot>>(
         .tests
         .get(&req.test)
         .ok_or_else(|| RunError::Lower(format!("unknown test `{}`", req.test)))?;
-    let mut responses = IndexMap::new();
-    let mut uncertainties = IndexMap::new();
+    let (steady, in_flight) = response::without_flying(snap, response::FLIGHT_SPEED);
+    let mut out = Responses {
+        in_flight,
+        ..Responses::default()
+    };
     for (name, resp) in &test.responses {
-        let err = |e: response::ResponseError| RunError::Response {
-            name: name.clone(),
-            message: e.to_string(),
-        };
-        let value = match resp {
-            Response::ReposeAngle { on } => {
-                let (region, _) = body_region(test, on, req).map_err(|m| RunError::Response {
-                    name: name.clone(),
-                    message: m,
-                })?;
-                let opts = repose_options(test, on, &region, req);
-                let a = response::repose_angle(snap, &opts).map_err(err)?;
-                uncertainties.insert(name.clone(), a.uncertainty);
-                a.angle
-            }
-            Response::PileHeight { on } => {
-                let (region, floor) =
-                    body_region(test, on, req).map_err(|m| RunError::Response {
-                        name: name.clone(),
-                        message: m,
-                    })?;
-                response::pile_height(snap, Some(floor), Some(&unbounded_above(region)))
-                    .map_err(err)?
-            }
-            Response::MassIn { body } => {
-                let (region, _) = body_region(test, body, req).map_err(|m| RunError::Response {
-                    name: name.clone(),
-                    message: m,
-                })?;
-                response::mass_in_region(snap, &region).map_err(err)?
-            }
-            Response::BulkDensity { body } => {
-                let (region, _) = body_region(test, body, req).map_err(|m| RunError::Response {
-                    name: name.clone(),
-                    message: m,
-                })?;
-                response::bulk_density(snap, &region, BulkVolume::Container).map_err(err)?
-            }
-            Response::DischargeRate { body, start, end } => {
-                let outlet = resolve(&test.bodies[body].position[2], req);
-                let at = |t: f64| {
-                    snapshots
-                        .iter()
-                        .map(Borrow::borrow)
-                        .min_by(|a, b| (a.time - t).abs().total_cmp(&(b.time - t).abs()))
-                };
-                match (at(*start), at(*end)) {
-                    (Some(a), Some(b)) if b.time > a.time => {
-                        response::discharge_rate_between(a, b, outlet).map_err(err)?
-                    }
-                    _ => {
-                        return Err(RunError::Response {
-                            name: name.clone(),
-                            message: format!(
-                                "the run ended at {:.3} s, before the window {start} s .. {end} s",
-                                snap.time
-                            ),
-                        })
-                    }
+        match response_of(test, req, resp, snap, &steady, snapshots) {
+            Ok((value, unc)) => {
+                out.values.insert(name.clone(), value);
+                if let Some(u) = unc {
+                    out.uncertainties.insert(name.clone(), u);
                 }
             }
-            Response::KineticEnergy => response::kinetic_energy(snap).map_err(err)?,
-        };
-        if !value.is_finite() {
-            return Err(RunError::Response {
-                name: name.clone(),
-                message: "not a finite value".into(),
-            });
+            Err(why) => {
+                out.failed.insert(name.clone(), why);
+            }
         }
-        responses.insert(name.clone(), value);
     }
-    Ok((responses, uncertainties))
+    Ok(out)
+}
+
+/// One response: (value, uncertainty) in SI, or why it cannot be measured. `steady` is
+/// `snap` without the bodies in flight.
+fn response_of<S: Borrow<Snapshot>>(
+    test: &check::Test,
+    req: &RunRequest,
+    resp: &Response,
+    snap: &Snapshot,
+    steady: &Snapshot,
+    snapshots: &[S],
+) -> Result<(f64, Option<f64>), String> {
+    let err = |e: response::ResponseError| e.to_string();
+    let (value, unc) = match resp {
+        Response::ReposeAngle { on } => {
+            let (region, _) = body_region(test, on, req)?;
+            let opts = repose_options(test, on, &region, req);
+            let a = response::repose_angle(steady, &opts).map_err(err)?;
+            (a.angle, Some(a.uncertainty))
+        }
+        Response::PileHeight { on } => {
+            let (region, floor) = body_region(test, on, req)?;
+            let h = response::pile_height(steady, Some(floor), Some(&unbounded_above(region)))
+                .map_err(err)?;
+            (h, None)
+        }
+        Response::MassIn { body } => {
+            let (region, _) = body_region(test, body, req)?;
+            (
+                response::mass_in_region(steady, &region).map_err(err)?,
+                None,
+            )
+        }
+        Response::BulkDensity { body } => {
+            let (region, _) = body_region(test, body, req)?;
+            let rho =
+                response::bulk_density(steady, &region, BulkVolume::Container).map_err(err)?;
+            (rho, None)
+        }
+        Response::DischargeRate { body, start, end } => {
+            let outlet = resolve(&test.bodies[body].position[2], req);
+            let at = |t: f64| {
+                snapshots
+                    .iter()
+                    .map(Borrow::borrow)
+                    .min_by(|a, b| (a.time - t).abs().total_cmp(&(b.time - t).abs()))
+            };
+            match (at(*start), at(*end)) {
+                (Some(a), Some(b)) if b.time > a.time => (
+                    response::discharge_rate_between(a, b, outlet).map_err(err)?,
+                    None,
+                ),
+                _ => {
+                    return Err(format!(
+                        "the run ended at {:.3} s, before the window {start} s .. {end} s",
+                        snap.time
+                    ))
+                }
+            }
+        }
+        Response::KineticEnergy => (response::kinetic_energy(snap).map_err(err)?, None),
+    };
+    if !value.is_finite() {
+        return Err("not a finite value".into());
+    }
+    Ok((value, unc))
+}
+
+/// How a run of `test` that another engine ran to `simulated` s ended, judged from its
+/// time: before its maximum it settled (or converged); at it, unsettled.
+pub fn ended_at(test: &check::Test, req: &RunRequest, simulated: f64, dt: f64) -> Ended {
+    let max = resolve(&test.run.max_time, req);
+    let early = simulated + 2.0 * dt < max;
+    match (&test.run.settle, &test.run.converge) {
+        (None, None) => Ended::EndTime,
+        (_, Some(_)) if early => Ended::Converged,
+        _ if early => Ended::Settled,
+        _ => Ended::Unsettled,
+    }
+}
+
+/// The end criteria of a run of `test`: settling where the responses measure (or where
+/// `settled(on ...)` says), convergence of a response, the sink.
+fn end_criteria<'a>(test: &'a check::Test, req: &'a RunRequest) -> Result<End<'a>, RunError> {
+    let r = |v: &check::Val| resolve(v, req);
+    let column = |body: &str| body_region(test, body, req).map(|(g, _)| unbounded_above(g));
+    let settle = match &test.run.settle {
+        None => None,
+        Some(s) => {
+            let regions = match &s.on {
+                Some(check::SettleOn::All) => Vec::new(),
+                Some(check::SettleOn::Body(b)) => {
+                    vec![column(b).map_err(|m| RunError::Lower(format!("settled(on {b}): {m}")))?]
+                }
+                // Where the responses measure: the columns over their bodies, when every
+                // response measures one and each is a primitive; else every particle.
+                None => test
+                    .responses
+                    .values()
+                    .map(|resp| match resp {
+                        Response::ReposeAngle { on } | Response::PileHeight { on } => {
+                            column(on).ok()
+                        }
+                        Response::MassIn { body } | Response::BulkDensity { body } => {
+                            column(body).ok()
+                        }
+                        Response::DischargeRate { .. } | Response::KineticEnergy => None,
+                    })
+                    .collect::<Option<Vec<Region>>>()
+                    .unwrap_or_default(),
+            };
+            Some(end::SettleIn {
+                threshold: 0.5 * s.speed * s.speed,
+                window: s.window,
+                regions,
+            })
+        }
+    };
+    let converge = match &test.run.converge {
+        None => None,
+        Some(c) => {
+            let resp = test.responses.get(&c.response).ok_or_else(|| {
+                RunError::Lower(format!("converged: unknown response `{}`", c.response))
+            })?;
+            let none: &[Snapshot] = &[];
+            Some(end::Converge {
+                measure: Box::new(move |snap: &Snapshot| {
+                    let (steady, _) = response::without_flying(snap, response::FLIGHT_SPEED);
+                    response_of(test, req, resp, snap, &steady, none)
+                        .ok()
+                        .map(|(v, _)| v)
+                }),
+                within: c.within,
+                over: c.over,
+                every: c.over / 10.0,
+            })
+        }
+    };
+    let sink = match &test.run.sink {
+        None => None,
+        Some(check::Sink::Below { z }) => Some(end::Sink::Below(r(z))),
+        Some(check::Sink::Region { region }) => {
+            // The same region as a factory's (its lowering), as a response region.
+            let lowered = factory_region(region, test, req, 0.0)
+                .map_err(|m| RunError::Lower(format!("sink: {m}")))?;
+            Some(end::Sink::Region(match lowered {
+                dem::Region::Box { min, max } => Region::Box { min, max },
+                dem::Region::Cylinder {
+                    centre,
+                    radius,
+                    z_min,
+                    z_max,
+                } => Region::Cylinder {
+                    axis: centre,
+                    radius,
+                    z_min,
+                    z_max,
+                },
+            }))
+        }
+    };
+    Ok(End::new(settle, converge, sink))
 }
 
 /// The volume a body encloses as a response region, and its floor height.

@@ -6,7 +6,7 @@
 use super::builtin::Meshes;
 pub use super::execute::Event;
 use super::execute::{self, Executor, Job, LocalPool};
-use super::store::{Outcome, Store, ENGINE_VERSION};
+use super::store::{Store, ENGINE_VERSION};
 use crate::check::{GoalKind, Spec, Stage};
 use crate::doe::Range;
 use crate::plan::{self, Objective, Point};
@@ -37,6 +37,9 @@ pub struct RunRow {
     /// Response values in analysis units (`None` when the run failed).
     pub responses: IndexMap<String, Option<f64>>,
     pub status: String,
+    /// The run reached its maximum time with its settle criterion unmet.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub unsettled: bool,
     /// Not in report.json, which must not depend on what the store held or on timing.
     #[serde(skip)]
     pub cached: bool,
@@ -640,7 +643,9 @@ impl Ctx<'_> {
                         retried.join("; ")
                     )
                 };
-                if let Outcome::Failed { reason } = &rec.outcome {
+                // A missing response fails its design point, whatever else the run measured.
+                let missing = rec.missing(&o.response);
+                if let Some(reason) = &missing {
                     failures.push(format!("run {} ({}): {reason}{earlier}", pi + 1, o.label()));
                 }
                 let value = rec.response(&o.response).map(|v| v / o.si_per_unit);
@@ -658,11 +663,12 @@ impl Ctx<'_> {
                         conditions: rec.request.conditions.clone(),
                         factors: named(&points[pi].factors, &points[pi].natural),
                         responses: std::iter::once((o.response.clone(), value)).collect(),
-                        status: match (&rec.outcome, retried.first()) {
-                            (Outcome::Ok { .. }, None) => "ok".into(),
-                            (Outcome::Ok { .. }, Some(first)) => format!("retried: {first}"),
-                            (Outcome::Failed { reason }, _) => format!("failed: {reason}{earlier}"),
+                        status: match (&missing, retried.first()) {
+                            (Some(reason), _) => format!("failed: {reason}{earlier}"),
+                            (None, None) => "ok".into(),
+                            (None, Some(first)) => format!("retried: {first}"),
                         },
+                        unsettled: rec.unsettled(),
                         cached,
                         wall_s: rec.wall_s,
                     });

@@ -96,7 +96,11 @@ pub enum Event {
         /// Grows when failed runs are retried.
         total: usize,
         wall_s: f64,
+        /// The run, or one of its responses, failed.
         failed: bool,
+        /// What went wrong or is worth a look: the failure, or that the run reached its
+        /// maximum time unsettled.
+        note: Option<String>,
     },
     /// What the executor is doing (a job array submitted, runs retried, ...).
     Note {
@@ -138,7 +142,15 @@ impl Batch<'_> {
             done,
             total: self.total.load(Ordering::SeqCst),
             wall_s: rec.wall_s,
-            failed: matches!(rec.outcome, Outcome::Failed { .. }),
+            failed: rec.failure().is_some(),
+            note: rec.failure().or_else(|| {
+                rec.unsettled().then(|| match &rec.outcome {
+                    Outcome::Ok { simulated_s, .. } => {
+                        format!("unsettled at its maximum time, {simulated_s:.3} s")
+                    }
+                    Outcome::Failed { .. } => String::new(),
+                })
+            }),
         });
     }
     pub fn note(&self, message: String) {
@@ -210,7 +222,9 @@ impl Executor for LocalPool {
 /// computed again on the next attempt: the failure may have been the environment's (an
 /// external command, a full disk, a cluster node). When the study allows `retries`, a
 /// failed run is run again with a derived seed ([`Job::retry`]), itself looked up in the
-/// store first. Errors only when the executor cannot work.
+/// store first. A run that measured some of its responses but not all counts as failed
+/// here (its reasons are in [`RunRecord::failure`]). Errors only when the executor cannot
+/// work.
 pub fn through_store(
     spec: &Spec,
     store: &dyn Store,
@@ -220,11 +234,8 @@ pub fn through_store(
     jobs: &[Job],
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Vec<Done>, String> {
-    let lookup = |j: &Job| {
-        store
-            .get(&j.hash)
-            .filter(|r| matches!(r.outcome, Outcome::Ok { .. }))
-    };
+    // A run whose responses were not all measured is computed again, like a failed one.
+    let lookup = |j: &Job| store.get(&j.hash).filter(|r| r.failure().is_none());
     let mut slots: Vec<Option<Done>> = jobs
         .iter()
         .map(|j| {
@@ -269,9 +280,9 @@ pub fn through_store(
         attempt += 1;
         let mut again = Vec::new();
         for ((i, _, mut failures), record) in todo.into_iter().zip(records) {
-            match &record.outcome {
-                Outcome::Failed { reason } if attempt <= spec.study.retries => {
-                    failures.push(reason.clone());
+            match record.failure() {
+                Some(reason) if attempt <= spec.study.retries => {
+                    failures.push(reason);
                     let retry = jobs[i].retry(spec, attempt);
                     match lookup(&retry) {
                         Some(record) => {
@@ -331,6 +342,10 @@ pub fn execute(
             particles: o.particles,
             steps: o.steps,
             simulated_s: o.simulated_s,
+            failed: o.failed.into_iter().collect(),
+            ended: Some(o.ended),
+            in_flight: o.in_flight,
+            removed: o.removed,
         },
         Err(e) => Outcome::Failed {
             reason: e.to_string(),
@@ -366,6 +381,10 @@ pub fn execute(
                         particles: 0,
                         steps: 0,
                         simulated_s: 0.0,
+                        failed: Vec::new(),
+                        ended: None,
+                        in_flight: 0,
+                        removed: 0,
                     },
                 }
             }
@@ -376,6 +395,10 @@ pub fn execute(
                 particles: 0,
                 steps: 0,
                 simulated_s: 0.0,
+                failed: Vec::new(),
+                ended: None,
+                in_flight: 0,
+                removed: 0,
             },
             Err(reason) => Outcome::Failed { reason },
         },

@@ -803,6 +803,17 @@ pub fn run(
     meshes: &Meshes,
     cfg: &Liggghts,
 ) -> Result<RunOutput, RunError> {
+    if let Some(t) = spec.tests.get(&req.test) {
+        let run = &t.run;
+        let regional = run.settle.as_ref().is_some_and(|s| s.on.is_some());
+        if run.converge.is_some() || run.sink.is_some() || regional {
+            return Err(RunError::Lower(
+                "LIGGGHTS: `converged`, `settled(on ...)` and `sink` are not translated yet: \
+                 end the run with `settled(max ...)` or a time"
+                    .into(),
+            ));
+        }
+    }
     let inp = input(spec, req, meshes, cfg)?;
     let dir = work_dir()?;
     let fail =
@@ -863,16 +874,20 @@ pub fn run(
         Ok(t) => parse_dump(&t, inp.dt).map_err(fail)?,
         Err(_) => Vec::new(),
     };
-    let (responses, uncertainties) = builtin::responses(spec, req, &last, &frames)?;
+    let measured = builtin::responses(spec, req, &last, &frames)?;
     if std::env::var_os("CALIB_LIGGGHTS_KEEP").is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     Ok(RunOutput {
-        responses,
-        uncertainties,
+        responses: measured.values,
+        uncertainties: measured.uncertainties,
+        failed: measured.failed,
         particles: last.bodies.len(),
         steps: (last.time / inp.dt).round() as u64,
         simulated_s: last.time,
+        ended: builtin::ended_at(&spec.tests[&req.test], req, last.time, inp.dt),
+        in_flight: measured.in_flight,
+        removed: 0,
         final_snapshot: last,
     })
 }

@@ -35,7 +35,7 @@ pub enum RequestError {
     },
     #[error("test `{test}` has no condition `{name}`")]
     UnknownCondition { test: String, name: String },
-    #[error("`{value}` is not one of the values of condition `{name}`")]
+    #[error("condition `{name}` = {value} is not a finite value")]
     ConditionValue { name: String, value: f64 },
     #[error("unknown fidelity `{0}`")]
     UnknownFidelity(String),
@@ -50,7 +50,8 @@ pub fn default_point(spec: &Spec) -> IndexMap<String, f64> {
 }
 
 /// A request for `test` with overrides: `set` parameter values (SI) and `at` condition
-/// values (SI); unspecified conditions take their first value.
+/// values (SI, any finite value, declared or not); unspecified conditions take their
+/// first value.
 pub fn request(
     spec: &Spec,
     test: &str,
@@ -96,11 +97,9 @@ pub fn request(
             .iter()
             .find(|(n, _)| n == name)
             .map_or(c.values[0], |(_, v)| *v);
-        if !c
-            .values
-            .iter()
-            .any(|x| (x - v).abs() <= 1e-9 * x.abs().max(1e-300))
-        {
+        // Any finite value: a condition's list is what the design runs, not a limit on
+        // what a single run may try (`calib sim --condition plate_d=24mm`).
+        if !v.is_finite() {
             return Err(RequestError::ConditionValue {
                 name: name.clone(),
                 value: v,

@@ -6,13 +6,15 @@
 
 use super::RunRequest;
 use crate::check::{Spec, Val};
+pub use crate::dem::end::Ended;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
 /// Bumped whenever the engine's results change for the same inputs (r2: per-sphere Verlet
-/// skins change the summation order).
-pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r2");
+/// skins change the summation order; r3: `settled` measured where the responses measure,
+/// the responses leave out particles in flight and fail one by one).
+pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r3");
 
 /// What a finished run left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -33,6 +35,48 @@ impl RunRecord {
             }
             Outcome::Failed { .. } => None,
         }
+    }
+
+    /// Why the run or one of its responses failed (`None`: every response measured).
+    pub fn failure(&self) -> Option<String> {
+        match &self.outcome {
+            Outcome::Failed { reason } => Some(reason.clone()),
+            Outcome::Ok { failed, .. } if !failed.is_empty() => Some(
+                failed
+                    .iter()
+                    .map(|(n, why)| format!("response `{n}`: {why}"))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            ),
+            Outcome::Ok { .. } => None,
+        }
+    }
+
+    /// Why response `name` is missing: the run's failure or the response's own.
+    pub fn missing(&self, name: &str) -> Option<String> {
+        match &self.outcome {
+            Outcome::Failed { reason } => Some(reason.clone()),
+            Outcome::Ok {
+                responses, failed, ..
+            } => match failed.iter().find(|(n, _)| n == name) {
+                Some((_, why)) => Some(format!("response `{name}`: {why}")),
+                None if !responses.iter().any(|(n, _)| n == name) => {
+                    Some(format!("response `{name}` was not recorded"))
+                }
+                None => None,
+            },
+        }
+    }
+
+    /// The run reached its maximum time with its settle (or convergence) criterion unmet.
+    pub fn unsettled(&self) -> bool {
+        matches!(
+            self.outcome,
+            Outcome::Ok {
+                ended: Some(Ended::Unsettled),
+                ..
+            }
+        )
     }
 }
 
@@ -73,15 +117,32 @@ impl From<&RunRequest> for RunRequestRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum Outcome {
-    /// Response values in SI.
+    /// Response values in SI (those that could be measured).
     Ok {
         responses: Vec<(String, f64)>,
         particles: usize,
         steps: u64,
         simulated_s: f64,
+        /// Responses that could not be measured, with the reason (absent in records
+        /// written before responses failed alone).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        failed: Vec<(String, String)>,
+        /// How the run ended (absent for backends that do not say, and in older records).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ended: Option<Ended>,
+        /// Bodies in flight at the end, left out of the responses.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        in_flight: usize,
+        /// Bodies a sink removed.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        removed: usize,
     },
     /// The run could not produce its responses (unstable, a response undefined, ...).
     Failed { reason: String },
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// Where results are kept. The campaign only asks and tells through this trait.
@@ -223,6 +284,18 @@ pub fn run_hash(spec: &Spec, req: &RunRequest, extra: &str) -> String {
 mod tests {
     use super::*;
 
+    /// A record written before responses failed alone (no `failed`, `ended`, ...) still
+    /// reads.
+    #[test]
+    fn old_records_still_read() {
+        let text = r#"{"hash":"h","request":{"test":"t","conditions":[],"point":[],"seed":1,
+            "fidelity":"full"},"outcome":{"status":"ok","responses":[["y",0.5]],
+            "particles":3,"steps":10,"simulated_s":0.1},"wall_s":1.0,"engine":"e"}"#;
+        let r: RunRecord = serde_json::from_str(text).expect("an old record parses");
+        assert_eq!(r.response("y"), Some(0.5));
+        assert!(r.failure().is_none() && !r.unsettled());
+    }
+
     /// A record read back from a DirStore holds the very floats that were written: a
     /// resumed campaign (or one whose runs were computed by cluster tasks) reports the same
     /// digits as one that computed its runs in memory. Reference: 0.9391069473213379 is a
@@ -246,6 +319,10 @@ mod tests {
                 particles: 1,
                 steps: 1,
                 simulated_s: 0.7,
+                failed: vec![("z".into(), "no pile flank found: too small".into())],
+                ended: Some(Ended::Unsettled),
+                in_flight: 2,
+                removed: 0,
             },
             wall_s: 1.0,
             engine: ENGINE_VERSION.into(),
@@ -253,6 +330,10 @@ mod tests {
         store.put(&rec).expect("put");
         let back = store.get("h").expect("get");
         assert_eq!(back, rec, "bit-exact round trip");
+        assert!(back.unsettled());
+        assert_eq!(back.response("z"), None);
+        assert!(back.missing("z").is_some_and(|m| m.contains("too small")));
+        assert!(back.missing("y").is_none());
         store.forget("h").expect("forget");
         assert!(store.get("h").is_none());
         let _ = std::fs::remove_dir_all(root);

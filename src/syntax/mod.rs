@@ -217,6 +217,21 @@ fn syntax_error(source: &str, base: usize, e: &pest::error::Error<Rule>) -> Diag
         && token
             .chars()
             .any(|c| c == '/' || c == '^' || c.is_ascii_digit());
+    // `24.5°`: the degree sign is no unit atom; calib spells it `deg`.
+    if after_number && token.starts_with('°') {
+        let sign = Span::new(at, at + '°'.len_utf8());
+        let number = source[..at].trim_end();
+        let digits = number.len()
+            - number
+                .trim_end_matches(|c: char| c.is_ascii_digit() || c == '.' || c == '-')
+                .len();
+        return Diagnostic::new(Code::UnknownUnit, sign, "unknown unit `°`")
+            .label("not a unit calib knows")
+            .help(format!(
+                "write degrees as `deg`: `{} deg`",
+                &number[number.len() - digits..]
+            ));
+    }
     if after_number && unitlike {
         let head: String = token
             .chars()
