@@ -85,6 +85,8 @@ const TOKENS: &[&str] = &[
     "mesh",
     "box",
     "settled",
+    "converged",
+    "sink",
     "repose_angle",
     "plackett_burman",
     "box_behnken",

@@ -40,8 +40,9 @@ pub struct SettleIn {
 /// A response of the current state: `None` when it cannot be measured yet.
 pub type Measure<'a> = Box<dyn FnMut(&Snapshot) -> Option<f64> + Send + 'a>;
 
-/// Converged when `measure`, taken every `every` seconds, has stayed within `within` (its
-/// largest minus its smallest value) over the last `over` seconds, all factories finished.
+/// Converged when `measure`, taken about every `every` seconds (at the first millisecond
+/// check after), has stayed within `within` (its largest minus its smallest value) over
+/// at least the last `over` seconds, all factories finished.
 pub struct Converge<'a> {
     pub measure: Measure<'a>,
     pub within: f64,
@@ -151,11 +152,8 @@ impl<'a> End<'a> {
                 Some(v) if v.is_finite() => self.history.push_back((t, v)),
                 _ => self.history.clear(),
             }
-            while self
-                .history
-                .front()
-                .is_some_and(|(t0, _)| t - t0 > c.over + 1e-12)
-            {
+            // Keep the newest sample at least `over` old, and all after it.
+            while self.history.get(1).is_some_and(|(t1, _)| t - t1 >= c.over) {
                 self.history.pop_front();
             }
             let span = self.history.back().map_or(0.0, |b| b.0)
@@ -166,7 +164,7 @@ impl<'a> End<'a> {
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, v)| {
                     (lo.min(*v), hi.max(*v))
                 });
-            if span + 1e-9 >= c.over && hi - lo <= c.within {
+            if span >= c.over && hi - lo <= c.within {
                 self.ended = Some(Ended::Converged);
                 return true;
             }

@@ -816,3 +816,60 @@ pub fn repose_angle(snap: &Snapshot, opts: &ReposeOptions) -> Result<ReposeAngle
         axis,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dem::snapshot::BodySnap;
+
+    fn body(x: [f64; 3], v: [f64; 3]) -> BodySnap {
+        BodySnap {
+            position: x,
+            velocity: v,
+            angular_velocity: [0.0; 3],
+            mass: 1e-5,
+            kind: 0,
+        }
+    }
+
+    /// A 7 mm heap of touching 1 mm grains (at rest), and two grains flying above it at
+    /// 0.64 m/s (the case of issue #15: an 18 mm "pile"). The pile height leaves the two
+    /// out, and says so; counted, they would make it 18 mm.
+    #[test]
+    fn pile_height_leaves_out_grains_in_flight() {
+        let r = 0.5e-3;
+        let mut snap = Snapshot::default();
+        for k in 0..7 {
+            // A column of touching grains, top at 7 mm.
+            let c = [0.0, 0.0, r + 2.0 * r * k as f64];
+            snap.spheres.push(SphereSnap {
+                centre: c,
+                radius: r,
+                body: snap.bodies.len() as u32,
+            });
+            snap.bodies.push(body(c, [0.0; 3]));
+        }
+        for (k, z) in [12e-3, 17.5e-3].iter().enumerate() {
+            let c = [1e-3 * k as f64, 0.0, *z];
+            snap.spheres.push(SphereSnap {
+                centre: c,
+                radius: r,
+                body: snap.bodies.len() as u32,
+            });
+            snap.bodies.push(body(c, [0.0, 0.0, -0.64]));
+        }
+        let all = pile_height(&snap, Some(0.0), None).expect("height");
+        assert!((all - 18e-3).abs() < 1e-12, "counted: {all} m");
+        let (steady, left_out) = without_flying(&snap, FLIGHT_SPEED);
+        assert_eq!(left_out, 2);
+        let h = pile_height(&steady, Some(0.0), None).expect("height");
+        assert!((h - 7e-3).abs() < 1e-12, "without the flying grains: {h} m");
+        // A fast grain touching the heap is part of it (landing, or the heap moving).
+        snap.bodies[8].position = [0.0, 0.0, 7e-3 + r];
+        snap.spheres[8].centre = [0.0, 0.0, 7e-3 + r];
+        let (steady, left_out) = without_flying(&snap, FLIGHT_SPEED);
+        assert_eq!(left_out, 1);
+        assert_eq!(steady.bodies.len(), 8);
+        assert!(steady.spheres.iter().all(|s| (s.body as usize) < 8));
+    }
+}
