@@ -277,6 +277,13 @@ pub fn run(args: &Args) -> ExitCode {
         out.display(),
         plots.len()
     ));
+    let unsettled = campaign.runs.iter().filter(|r| r.unsettled).count();
+    if unsettled > 0 {
+        eprintln!(
+            "warning: {unsettled} of {} run(s) reached their maximum time unsettled (column `unsettled` of runs.csv)",
+            campaign.runs.len()
+        );
+    }
     match &campaign.stopped {
         Some(why) => {
             eprintln!("error: the campaign stopped early: {why}");
