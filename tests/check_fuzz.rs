@@ -93,6 +93,8 @@ const TOKENS: &[&str] = &[
     "mesh",
     "box",
     "settled",
+    "converged",
+    "sink",
     "repose_angle",
     "plackett_burman",
     "box_behnken",

@@ -145,6 +145,89 @@ fn checked_bodies(snap: &Snapshot) -> Result<()> {
     Ok(())
 }
 
+/// A body faster than this (m/s) and touching no other body is in flight: on its way to
+/// the pile or bouncing off it, not part of it (10 × the default settling speed).
+pub const FLIGHT_SPEED: f64 = 0.05;
+
+/// Two spheres closer than this multiple of their radii's sum count as touching.
+const TOUCH: f64 = 1.05;
+
+/// The snapshot without the bodies still in flight — faster than `speed` (m/s) with no
+/// sphere within 5 % of touching a sphere of another body — and how many were left out.
+/// A body sliding alone on a wall counts as in flight (walls are not in a snapshot).
+pub fn without_flying(snap: &Snapshot, speed: f64) -> (Snapshot, usize) {
+    let fast: Vec<bool> = snap
+        .bodies
+        .iter()
+        .map(|b| b.velocity.iter().map(|v| v * v).sum::<f64>() > speed * speed)
+        .collect();
+    if !fast.contains(&true) {
+        return (snap.clone(), 0);
+    }
+    let r_max = snap.spheres.iter().map(|s| s.radius).fold(0.0, f64::max);
+    let h = 2.0 * TOUCH * r_max;
+    if !(h.is_finite() && h > 0.0) || snap.spheres.iter().any(|s| !finite(&s.centre)) {
+        return (snap.clone(), 0);
+    }
+    let cell = |c: &[f64; 3]| c.map(|x| (x / h).floor() as i64);
+    let mut grid: std::collections::HashMap<[i64; 3], Vec<usize>> =
+        std::collections::HashMap::new();
+    for (k, s) in snap.spheres.iter().enumerate() {
+        grid.entry(cell(&s.centre)).or_default().push(k);
+    }
+    let touching = |s: &SphereSnap| {
+        let c = cell(&s.centre);
+        (-1..=1).any(|dx| {
+            (-1..=1).any(|dy| {
+                (-1..=1).any(|dz| {
+                    grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                        .is_some_and(|v| {
+                            v.iter().any(|&j| {
+                                let o = &snap.spheres[j];
+                                let d2: f64 =
+                                    (0..3).map(|k| (o.centre[k] - s.centre[k]).powi(2)).sum();
+                                let reach = TOUCH * (o.radius + s.radius);
+                                o.body != s.body && d2 < reach * reach
+                            })
+                        })
+                })
+            })
+        })
+    };
+    let mut flying = fast.clone();
+    for s in &snap.spheres {
+        let b = s.body as usize;
+        if flying.get(b).copied().unwrap_or(false) && touching(s) {
+            flying[b] = false;
+        }
+    }
+    let mut new_index = vec![u32::MAX; snap.bodies.len()];
+    let mut bodies = Vec::with_capacity(snap.bodies.len());
+    for (k, b) in snap.bodies.iter().enumerate() {
+        if !flying[k] {
+            new_index[k] = bodies.len() as u32;
+            bodies.push(*b);
+        }
+    }
+    let spheres = snap
+        .spheres
+        .iter()
+        .filter_map(|s| {
+            let k = *new_index.get(s.body as usize)?;
+            (k != u32::MAX).then_some(SphereSnap { body: k, ..*s })
+        })
+        .collect();
+    let left_out = snap.bodies.len() - bodies.len();
+    (
+        Snapshot {
+            time: snap.time,
+            spheres,
+            bodies,
+        },
+        left_out,
+    )
+}
+
 /// Total mass (kg) of the bodies whose centre of mass lies in `region`; 0 when none does.
 /// Errors on a snapshot with no bodies.
 pub fn mass_in_region(snap: &Snapshot, region: &Region) -> Result<f64> {
@@ -739,4 +822,61 @@ pub fn repose_angle(snap: &Snapshot, opts: &ReposeOptions) -> Result<ReposeAngle
         profile: mean.iter().map(|&(r, h)| [r, h]).collect(),
         floor,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dem::snapshot::BodySnap;
+
+    fn body(x: [f64; 3], v: [f64; 3]) -> BodySnap {
+        BodySnap {
+            position: x,
+            velocity: v,
+            angular_velocity: [0.0; 3],
+            mass: 1e-5,
+            kind: 0,
+        }
+    }
+
+    /// A 7 mm heap of touching 1 mm grains (at rest), and two grains flying above it at
+    /// 0.64 m/s (the case of issue #15: an 18 mm "pile"). The pile height leaves the two
+    /// out, and says so; counted, they would make it 18 mm.
+    #[test]
+    fn pile_height_leaves_out_grains_in_flight() {
+        let r = 0.5e-3;
+        let mut snap = Snapshot::default();
+        for k in 0..7 {
+            // A column of touching grains, top at 7 mm.
+            let c = [0.0, 0.0, r + 2.0 * r * k as f64];
+            snap.spheres.push(SphereSnap {
+                centre: c,
+                radius: r,
+                body: snap.bodies.len() as u32,
+            });
+            snap.bodies.push(body(c, [0.0; 3]));
+        }
+        for (k, z) in [12e-3, 17.5e-3].iter().enumerate() {
+            let c = [1e-3 * k as f64, 0.0, *z];
+            snap.spheres.push(SphereSnap {
+                centre: c,
+                radius: r,
+                body: snap.bodies.len() as u32,
+            });
+            snap.bodies.push(body(c, [0.0, 0.0, -0.64]));
+        }
+        let all = pile_height(&snap, Some(0.0), None).expect("height");
+        assert!((all - 18e-3).abs() < 1e-12, "counted: {all} m");
+        let (steady, left_out) = without_flying(&snap, FLIGHT_SPEED);
+        assert_eq!(left_out, 2);
+        let h = pile_height(&steady, Some(0.0), None).expect("height");
+        assert!((h - 7e-3).abs() < 1e-12, "without the flying grains: {h} m");
+        // A fast grain touching the heap is part of it (landing, or the heap moving).
+        snap.bodies[8].position = [0.0, 0.0, 7e-3 + r];
+        snap.spheres[8].centre = [0.0, 0.0, 7e-3 + r];
+        let (steady, left_out) = without_flying(&snap, FLIGHT_SPEED);
+        assert_eq!(left_out, 1);
+        assert_eq!(steady.bodies.len(), 8);
+        assert!(steady.spheres.iter().all(|s| (s.body as usize) < 8));
+    }
 }

@@ -45,6 +45,9 @@ pub struct RunRow {
     pub particles: Option<usize>,
     pub simulated_s: Option<f64>,
     pub status: String,
+    /// The run reached its maximum time with its settle criterion unmet.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub unsettled: bool,
     /// Not in report.json, which must not depend on what the store held or on timing.
     #[serde(skip)]
     pub cached: bool,
@@ -840,7 +843,9 @@ impl Ctx<'_> {
                         retried.join("; ")
                     )
                 };
-                if let Outcome::Failed { reason } = &rec.outcome {
+                // A missing response fails its design point, whatever else the run measured.
+                let missing = rec.missing(&o.response);
+                if let Some(reason) = &missing {
                     failures.push(format!("run {} ({}): {reason}{earlier}", pi + 1, o.label()));
                 }
                 let value = rec.response(&o.response).map(|v| v / o.si_per_unit);
@@ -879,11 +884,12 @@ impl Ctx<'_> {
                         uncertainties,
                         particles,
                         simulated_s,
-                        status: match (&rec.outcome, retried.first()) {
-                            (Outcome::Ok { .. }, None) => "ok".into(),
-                            (Outcome::Ok { .. }, Some(first)) => format!("retried: {first}"),
-                            (Outcome::Failed { reason }, _) => format!("failed: {reason}{earlier}"),
+                        status: match (&missing, retried.first()) {
+                            (Some(reason), _) => format!("failed: {reason}{earlier}"),
+                            (None, None) => "ok".into(),
+                            (None, Some(first)) => format!("retried: {first}"),
                         },
+                        unsettled: rec.unsettled(),
                         cached,
                         wall_s: rec.wall_s,
                     });

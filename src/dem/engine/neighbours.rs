@@ -71,9 +71,18 @@ impl Simulation {
             let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1));
             morton3(c[0] as u64, c[1] as u64, c[2] as u64) as usize
         };
-        let mut old_of_new: Option<Vec<u32>> = None;
+        // Spheres removed since the last rebuild: their pairs' indices moved.
+        let removed = self.removed_map.take().map(|mut m| {
+            m.resize(ns, u32::MAX);
+            m
+        });
+        let mut old_of_new: Option<Vec<u32>> = removed.clone();
         if ns > 0 && (self.rebuilds % SORT_EVERY == 1) {
-            old_of_new = Some(self.spatial_sort(&morton_of));
+            let sorted = self.spatial_sort(&morton_of);
+            old_of_new = Some(match &removed {
+                Some(m) => sorted.iter().map(|&k| m[k as usize]).collect(),
+                None => sorted,
+            });
         }
         let ncell = dims[0] * dims[1] * dims[2];
         let mut cstart = vec![0u32; ncell + 1];
@@ -405,22 +414,33 @@ impl Simulation {
             b.first = first;
             bodies.push(b);
         }
+        self.adopt(bodies, &old_of_new);
+        old_of_new
+    }
+
+    /// Takes `bodies` (reordered or fewer) with their spheres: sphere `k` now is sphere
+    /// `old_of_new[k]` before. The rebuild's own arrays (skins, wall masks, build
+    /// positions) follow too, so the state is whole until it runs.
+    pub(super) fn adopt(&mut self, bodies: Vec<Body>, old_of_new: &[u32]) {
         fn perm<T: Copy>(v: &[T], m: &[u32]) -> Vec<T> {
             m.iter().map(|&o| v[o as usize]).collect()
         }
-        self.sph.pos_r = perm(&self.sph.pos_r, &old_of_new);
-        self.sph.vel = perm(&self.sph.vel, &old_of_new);
-        self.sph.omega = perm(&self.sph.omega, &old_of_new);
-        self.sph.body_mass = perm(&self.sph.body_mass, &old_of_new);
-        self.sph.material = perm(&self.sph.material, &old_of_new);
-        self.sph.offset = perm(&self.sph.offset, &old_of_new);
-        self.sph.body = bodies
+        let s = &mut self.sph;
+        s.pos_r = perm(&s.pos_r, old_of_new);
+        s.vel = perm(&s.vel, old_of_new);
+        s.omega = perm(&s.omega, old_of_new);
+        s.body_mass = perm(&s.body_mass, old_of_new);
+        s.material = perm(&s.material, old_of_new);
+        s.offset = perm(&s.offset, old_of_new);
+        s.at_build = perm(&s.at_build, old_of_new);
+        s.skin = perm(&s.skin, old_of_new);
+        s.wall_mask = perm(&s.wall_mask, old_of_new);
+        s.body = bodies
             .iter()
             .enumerate()
             .flat_map(|(k, b)| std::iter::repeat_n(k as u32, b.count as usize))
             .collect();
         self.bodies = bodies;
-        old_of_new
     }
 }
 
