@@ -101,6 +101,7 @@ impl Progress {
                 done,
                 total,
                 failed,
+                note,
                 ..
             } => {
                 if let Ok(mut clocks) = self.clocks.lock() {
@@ -109,11 +110,14 @@ impl Progress {
                 if let Some(bar) = slot.as_ref() {
                     bar.set_length(total as u64);
                     bar.set_position(done as u64);
-                    if failed {
-                        bar.println(format!(
-                            "{stage}: run {} failed",
-                            &hash[..hash.len().min(12)]
-                        ));
+                    let run = &hash[..hash.len().min(12)];
+                    match (failed, note) {
+                        (true, Some(why)) => {
+                            bar.println(format!("{stage}: run {run} failed: {why}"))
+                        }
+                        (true, None) => bar.println(format!("{stage}: run {run} failed")),
+                        (false, Some(note)) => bar.println(format!("{stage}: run {run} {note}")),
+                        (false, None) => {}
                     }
                 }
             }
@@ -174,6 +178,7 @@ impl Progress {
                 total,
                 wall_s,
                 failed,
+                note,
                 ..
             } => {
                 // Under the lock: the count and its line go out together.
@@ -182,10 +187,11 @@ impl Progress {
                 };
                 *n += 1;
                 eprintln!(
-                    "  {stage} {}/{total} run {}{} ({wall_s:.1} s)",
+                    "  {stage} {}/{total} run {}{} ({wall_s:.1} s){}",
                     *n,
                     &hash[..hash.len().min(12)],
-                    if failed { " failed" } else { "" }
+                    if failed { " failed" } else { "" },
+                    note.map(|why| format!(": {why}")).unwrap_or_default()
                 )
             }
             Event::Note { stage, message } => eprintln!("  {stage}: {message}"),

@@ -352,6 +352,13 @@ pub fn run(args: &Args) -> ExitCode {
             }
         }
     }
+    let unsettled = campaign.runs.iter().filter(|r| r.unsettled).count();
+    if unsettled > 0 {
+        eprintln!(
+            "warning: {unsettled} of {} run(s) reached their maximum time unsettled (column `unsettled` of runs.csv)",
+            campaign.runs.len()
+        );
+    }
     // The verdict, as a banner: the last thing a user sees, and the exit code says it.
     let v = &campaign.verdict;
     let rule = "=".repeat(72);

@@ -184,7 +184,7 @@ pub fn runs_csv(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> String {
             csv_cell(&with_unit(&format!("{r} uncertainty"), unit))
         );
     }
-    s += ",particles,simulated_time (s),status,cached,wall_time (s),hash\n";
+    s += ",particles,simulated_time (s),status,unsettled,cached,wall_time (s),hash\n";
     for r in &c.runs {
         let _ = write!(s, "{},{},{},{}", r.stage, r.run, r.test, r.seed);
         for f in &factors {
@@ -200,12 +200,14 @@ pub fn runs_csv(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> String {
             };
             let _ = write!(s, ",{v},{u}");
         }
+        // `unsettled` true: the run reached its maximum time unsettled.
         let _ = writeln!(
             s,
-            ",{},{},{},{},{:.3},{}",
+            ",{},{},{},{},{},{:.3},{}",
             r.particles.map_or(String::new(), |p| p.to_string()),
             r.simulated_s.map_or(String::new(), |t| sig(t, 6)),
             csv_cell(&r.status),
+            r.unsettled,
             r.cached,
             r.wall_s,
             r.hash

@@ -96,7 +96,11 @@ pub enum Event {
         /// Grows when failed runs are retried.
         total: usize,
         wall_s: f64,
+        /// The run, or one of its responses, failed.
         failed: bool,
+        /// What went wrong or is worth a look: the failure, or that the run reached its
+        /// maximum time unsettled.
+        note: Option<String>,
     },
     /// What the executor is doing (a job array submitted, runs retried, ...).
     Note {
@@ -138,7 +142,15 @@ impl Batch<'_> {
             done,
             total: self.total.load(Ordering::SeqCst),
             wall_s: rec.wall_s,
-            failed: matches!(rec.outcome, Outcome::Failed { .. }),
+            failed: rec.failure().is_some(),
+            note: rec.failure().or_else(|| {
+                rec.unsettled().then(|| match &rec.outcome {
+                    Outcome::Ok { simulated_s, .. } => {
+                        format!("unsettled at its maximum time, {simulated_s:.3} s")
+                    }
+                    Outcome::Failed { .. } => String::new(),
+                })
+            }),
         });
     }
     pub fn note(&self, message: String) {
@@ -210,7 +222,9 @@ impl Executor for LocalPool {
 /// computed again on the next attempt: the failure may have been the environment's (an
 /// external command, a full disk, a cluster node). When the study allows `retries`, a
 /// failed run is run again with a derived seed ([`Job::retry`]), itself looked up in the
-/// store first. Errors only when the executor cannot work.
+/// store first. A run that measured some of its responses but not all counts as failed
+/// here (its reasons are in [`RunRecord::failure`]). Errors only when the executor cannot
+/// work.
 pub fn through_store(
     spec: &Spec,
     store: &dyn Store,
@@ -239,7 +253,9 @@ pub fn through_store(
                 ));
                 return None;
             }
-            matches!(r.outcome, Outcome::Ok { .. }).then_some(r)
+            // A run whose responses were not all measured is computed again, like a
+            // failed one.
+            r.failure().is_none().then_some(r)
         }
         Lookup::Untrusted(why) => {
             warn(why);
@@ -291,9 +307,9 @@ pub fn through_store(
         attempt += 1;
         let mut again = Vec::new();
         for ((i, _, mut failures), record) in todo.into_iter().zip(records) {
-            match &record.outcome {
-                Outcome::Failed { reason } if attempt <= spec.study.retries => {
-                    failures.push(reason.clone());
+            match record.failure() {
+                Some(reason) if attempt <= spec.study.retries => {
+                    failures.push(reason);
                     let retry = jobs[i].retry(spec, attempt);
                     match lookup(&retry) {
                         Some(record) => {
@@ -354,6 +370,10 @@ pub fn execute(
             steps: o.steps,
             simulated_s: o.simulated_s,
             uncertainties: o.uncertainties.into_iter().collect(),
+            failed: o.failed.into_iter().collect(),
+            ended: Some(o.ended),
+            in_flight: o.in_flight,
+            removed: o.removed,
         },
         Err(e) => Outcome::Failed {
             reason: e.to_string(),
@@ -390,6 +410,10 @@ pub fn execute(
                         steps: 0,
                         simulated_s: 0.0,
                         uncertainties: Vec::new(),
+                        failed: Vec::new(),
+                        ended: None,
+                        in_flight: 0,
+                        removed: 0,
                     },
                 }
             }
@@ -401,6 +425,10 @@ pub fn execute(
                 steps: 0,
                 simulated_s: 0.0,
                 uncertainties: Vec::new(),
+                failed: Vec::new(),
+                ended: None,
+                in_flight: 0,
+                removed: 0,
             },
             Err(reason) => Outcome::Failed { reason },
         },
