@@ -5,7 +5,8 @@
 //! The factors are coded to the box [−1, 1]^d. Each target (one response at one measured
 //! condition) gets a Gaussian-process surrogate ([`gp`]) whose run-to-run noise is
 //! estimated from the data, replicates included. After a seeded space-filling start (a
-//! maximin Latin hypercube), every round either
+//! maximin Latin hypercube, one of its points run twice for a first pure-error
+//! estimate), every round either
 //! - **verifies**: when the surrogates give a point a probability ≥ `verify_probability`
 //!   that `replicates` fresh runs there pass every target, those runs are made and tested
 //!   ([`verify`]); a pass ends the search, a failure feeds its runs back and it goes on; or
@@ -349,13 +350,32 @@ pub fn calibrate(
         } else {
             vec![vec![0.0; d]]
         };
-        let batch = lhs
+        let mut batch: Vec<Proposal> = lhs
             .into_iter()
             .map(|coded| Proposal {
                 coded,
                 purpose: Purpose::Initial,
             })
             .collect();
+        // One replicate of the most central start point: a pure-error estimate of the
+        // scatter before the first verification is decided (a smooth surrogate of a few
+        // points cannot tell scatter from signal, and would trust itself too much).
+        if batch.len() >= 3 && opts.budget >= batch.len() + 1 + opts.replicates {
+            let central = batch
+                .iter()
+                .enumerate()
+                .min_by(|(i, a), (j, b)| {
+                    let r = |p: &Proposal| p.coded.iter().map(|v| v * v).sum::<f64>();
+                    r(a).total_cmp(&r(b)).then(i.cmp(j))
+                })
+                .map(|(_, p)| p.coded.clone());
+            if let Some(coded) = central {
+                batch.push(Proposal {
+                    coded,
+                    purpose: Purpose::Initial,
+                });
+            }
+        }
         st.run(evaluator, batch)?;
     }
     let mut verifications: Vec<Verification> = Vec::new();

@@ -52,8 +52,9 @@ fn a_one_dimensional_line_is_verified_at_its_crossing() {
     // the verified point within 0.025 coded of the crossing: 1 % of 12.5 is 0.125, i.e.
     // 0.025 in x
     assert!((c.point[0] - 0.5).abs() < 0.025, "{:?}", c.point);
-    // a straight line needs no more than its start (4 points) and one verification
-    assert!(c.runs_used <= 4 + 2 + 3, "{} runs", c.runs_used);
+    // a straight line needs no more than its start (4 points and a replicate), one search
+    // batch and one verification
+    assert!(c.runs_used <= 4 + 1 + 2 + 3, "{} runs", c.runs_used);
 }
 
 #[test]
