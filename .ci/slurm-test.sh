@@ -122,8 +122,14 @@ kill -TERM "$DRIVER" # (a background job of a script ignores SIGINT)
 wait "$DRIVER" || true
 FIRST=$(cat "$T"/store-slurm/slurm/*.submitted.json | python3 -c 'import json,sys; print(json.load(sys.stdin)["job_id"])')
 echo "   killed the driver; array $FIRST still in the queue: $(squeue --noheader --array --jobs "$FIRST" | wc -l) task(s)"
+# `calib run` exits 1 when the campaign's verification does not pass; that is the
+# campaign's verdict, not the executor's failure: only a campaign that stopped fails here.
+verdict_ok() {
+    python3 -c 'import json,sys; s=json.load(open(sys.argv[1]))["verdict"]["status"]; print("   verdict:", s); sys.exit(s == "stopped")' "$1"
+}
 "$CALIB" run "$SPEC" --executor slurm --store "$T/store-slurm" --out "$T/out-slurm" \
-    >"$T/driver2.log" 2>&1 || { cat "$T/driver2.log"; echo "FAIL: the SLURM campaign failed"; exit 1; }
+    >"$T/driver2.log" 2>&1 || verdict_ok "$T/out-slurm/report.json" ||
+    { cat "$T/driver2.log"; echo "FAIL: the SLURM campaign failed"; exit 1; }
 cat "$T/driver2.log"
 grep -q "waiting for SLURM array $FIRST submitted earlier" "$T/driver2.log" ||
     { echo "FAIL: the restarted driver did not wait for array $FIRST"; exit 1; }
@@ -136,7 +142,8 @@ SLURM_S=$((SECONDS - START))
 
 echo "== $SPEC locally"
 START=$SECONDS
-"$CALIB" run "$SPEC" --quiet --store "$T/store-local" --out "$T/out-local"
+"$CALIB" run "$SPEC" --quiet --store "$T/store-local" --out "$T/out-local" ||
+    verdict_ok "$T/out-local/report.json" || { echo "FAIL: the local campaign failed"; exit 1; }
 LOCAL_S=$((SECONDS - START))
 
 echo "== report.json: SLURM vs local, apart from provenance"

@@ -71,6 +71,8 @@ struct Report<'a> {
     objectives: &'a [crate::plan::Objective],
     stages: &'a [StageResult],
     stopped: &'a Option<String>,
+    /// How the campaign ended: verified, failed, unverified, stopped, no verification.
+    verdict: &'a crate::run::campaign::Verdict,
     runs: &'a [crate::run::campaign::RunRow],
     /// Design-Expert's diagnostics of the screen's and the surface's models.
     diagnostics: Vec<diagnostics::ModelDiagnostics>,
@@ -84,6 +86,7 @@ pub fn json(c: &Campaign, p: &Provenance) -> Result<String, String> {
         objectives: &c.objectives,
         stages: &c.stages,
         stopped: &c.stopped,
+        verdict: &c.verdict,
         runs: &c.runs,
         diagnostics: diagnostics::diagnostics(c),
     };
