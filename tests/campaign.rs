@@ -133,12 +133,11 @@ fn replay_reproduces_the_study() {
     assert_eq!(c.runs.len(), 56);
 }
 
-/// A campaign on an external "simulator" (a shell one-liner that sleeps, appends its
-/// parameters to a log and prints a smooth response), so a kill can land mid-stage.
-fn external_spec(dir: &Path) -> PathBuf {
-    let log = dir.join("calls.log");
-    let spec = format!(
-        r#"study "external" {{ seed 5 }}
+/// A spec of three parameters a, b, c whose one test `t` (response `y`) runs `backend`,
+/// with the measurement and design lines given.
+fn external_text(study: &str, seed: u64, backend: &str, rest: &str) -> String {
+    format!(
+        r#"study "{study}" {{ seed {seed} }}
 material m {{ density 1000 kg/m3  poisson 0.3  shear_modulus 1 MPa }}
 particle p {{ material m  shape sphere(diameter 1 mm) }}
 contact hertz_mindlin
@@ -152,15 +151,24 @@ test t {{
   factory f {{ region box(min (-1, -1, 1) mm, max (1, 1, 2) mm)  feed p(mass 1 g, rate 1 g/s) }}
   run {{ end 1 s }}
   response y = kinetic_energy()
-  backend external(command "sleep 0.05; echo {{a}} {{b}} {{c}} {{seed}} >> {log}; awk 'BEGIN {{ print \"{{\\\"y\\\": \" 1 + {{a}} + 2*{{b}}*{{b}} - {{c}} + 0.3*{{a}}*{{c}} \"}}\" }}'")
+  {backend}
 }}
-measure t.y = 2.1 J
-design {{
-  surface box_behnken(centers 3)
-  optimise target(t.y)
-}}
-"#,
-        log = log.display()
+{rest}"#
+    )
+}
+
+/// A campaign on an external "simulator" (a shell one-liner that sleeps, appends its
+/// parameters to a log and prints a smooth response), so a kill can land mid-stage.
+fn external_spec(dir: &Path) -> PathBuf {
+    let log = dir.join("calls.log");
+    let spec = external_text(
+        "external",
+        5,
+        &format!(
+            r#"backend external(command "sleep 0.05; echo {{a}} {{b}} {{c}} {{seed}} >> {log}; awk 'BEGIN {{ print \"{{\\\"y\\\": \" 1 + {{a}} + 2*{{b}}*{{b}} - {{c}} + 0.3*{{a}}*{{c}} \"}}\" }}'")"#,
+            log = log.display()
+        ),
+        "measure t.y = 2.1 J\ndesign {\n  surface box_behnken(centers 3)\n  optimise target(t.y)\n}\n",
     );
     let path = dir.join("external.calib");
     std::fs::write(&path, spec).expect("write spec");
@@ -346,28 +354,13 @@ fn external_calibration(
     measure: &str,
     design: &str,
 ) -> PathBuf {
-    let spec = format!(
-        r#"study "{name}" {{ seed 3 }}
-material m {{ density 1000 kg/m3  poisson 0.3  shear_modulus 1 MPa }}
-particle p {{ material m  shape sphere(diameter 1 mm) }}
-contact hertz_mindlin
-parameter a "a" in 0.2 .. 0.8
-parameter b "b" in 0.2 .. 0.8
-parameter c "c" in 0.2 .. 0.8
-interaction m ~ m {{ restitution 0.5  static_friction a  rolling_friction 0 }}
-interaction default {{ restitution 0.5  static_friction b }}
-test t {{
-  body floor plane() {{ material m }}
-  factory f {{ region box(min (-1, -1, 1) mm, max (1, 1, 2) mm)  feed p(mass 1 g, rate 1 g/s) }}
-  run {{ end 1 s }}
-  response y = kinetic_energy()
-  backend external(command "awk 'BEGIN {{ a = {{a}}; b = {{b}}; c = {{c}}; s = {{seed}}; print \"{{\\\"y\\\": \" {formula} \"}}\" }}'")
-}}
-measure t.y = {measure}
-design {{
-{design}
-}}
-"#
+    let spec = external_text(
+        name,
+        3,
+        &format!(
+            r#"backend external(command "awk 'BEGIN {{ a = {{a}}; b = {{b}}; c = {{c}}; s = {{seed}}; print \"{{\\\"y\\\": \" {formula} \"}}\" }}'")"#
+        ),
+        &format!("measure t.y = {measure}\ndesign {{\n{design}\n}}\n"),
     );
     let path = dir.join(format!("{name}.calib"));
     std::fs::write(&path, spec).expect("write spec");

@@ -670,7 +670,6 @@ pub fn run_on(
                                 if let (
                                     StageResult::Verify {
                                         passed: Some(false),
-                                        runs,
                                         ..
                                     },
                                     Some((f, r, sruns, fits)),
@@ -682,7 +681,6 @@ pub fn run_on(
                                     for row in &v.1 {
                                         prior.push((coded.clone(), row.clone()));
                                     }
-                                    let _ = runs;
                                     let o = calibrate::Options {
                                         budget: *budget as usize,
                                         replicates: *replicates as usize,
