@@ -7,6 +7,7 @@
 //! - a spec is returned iff there are no errors;
 //! - no number in a returned spec is NaN or infinite.
 
+mod seeded;
 use calib::check::{check, NoFiles, Spec};
 use calib::diagnostics::{render, Severity};
 use proptest::prelude::*;
@@ -308,6 +309,12 @@ fn invariants(src: &str) -> Result<(), TestCaseError> {
     for d in &diags {
         prop_assert!(!d.labels.is_empty(), "{:?} has no label", d.code);
         prop_assert!(!d.message.is_empty());
+        prop_assert!(
+            !d.message.contains(['\n', '\r']),
+            "{:?} message spans lines: {:?}",
+            d.code,
+            d.message
+        );
         prop_assert_eq!(d.severity, d.code.severity());
         for l in &d.labels {
             let s = l.span;
@@ -464,7 +471,7 @@ fn every_number_of_the_good_specs_swapped_for_every_extreme_value() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+    #![proptest_config(seeded::config(512))]
 
     #[test]
     fn random_text(s in any::<String>()) {
@@ -478,7 +485,7 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 1000, ..ProptestConfig::default() })]
+    #![proptest_config(seeded::config(1000))]
 
     #[test]
     fn mutated_quickstart(edits in prop::collection::vec(edit(), 1..5)) {
@@ -502,7 +509,7 @@ fn one_line(src: &str) -> String {
 // Issue 16: nesting depth and line length. Fixed budgets (cases) so that CI time is bounded:
 // each case checks a text of up to some 100 000 brackets or 200 KB on one line.
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    #![proptest_config(seeded::config(24))]
 
     /// Brackets nested up to 100 000 deep, opened (and perhaps closed) anywhere in the
     /// quickstart: never a crash; beyond the limit, outside comments and strings, E0003.
@@ -707,7 +714,7 @@ test pour {{
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(seeded::config(400))]
 
     /// Any expression in any place: the invariants hold, the formatter keeps the
     /// diagnostics, and an expression of plain numbers is folded to its value (relative
@@ -750,5 +757,22 @@ proptest! {
     #[test]
     fn mutated_expression_spec(edits in prop::collection::vec(edit(), 1..5)) {
         invariants(&apply(EXPRESSIONS, &edits))?;
+    }
+}
+
+#[test]
+fn quickstart_with_every_short_run_deleted() {
+    let bounds: Vec<usize> = QUICKSTART
+        .char_indices()
+        .map(|(i, _)| i)
+        .chain(std::iter::once(QUICKSTART.len()))
+        .collect();
+    for n in 1..6 {
+        for k in 0..bounds.len() {
+            let end = bounds[(k + n).min(bounds.len() - 1)];
+            let mut s = QUICKSTART.to_string();
+            s.replace_range(bounds[k]..end, "");
+            run(&s);
+        }
     }
 }

@@ -5,6 +5,7 @@
 //!   message; blank lines collapse, so lines may move);
 //! - comments survive: every comment line of the input appears in the output.
 
+mod seeded;
 use calib::check::{check, Files};
 use calib::cli::check::DiskFiles;
 use calib::syntax::format::{format, FormatError};
@@ -128,7 +129,7 @@ const INSERTS: &[&str] = &[
 ];
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(seeded::config(48))]
     #[test]
     fn formatting_mutated_specs_is_idempotent_and_keeps_their_meaning(
         which in 0..2usize,

@@ -2,6 +2,7 @@
 //! single contact at edges shared by coplanar triangles, and STL error handling.
 //! Reference for contacts: the analytic `Plane` / box distance; tolerance 1e-12 m.
 
+mod seeded;
 use calib::dem::geometry::{
     closest_point_on_triangle, Mesh, Plane, StlError, Surface, TriRegion, Vec3, WallContact,
 };
@@ -275,7 +276,7 @@ fn stl_errors() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(400))]
+    #![proptest_config(seeded::config(400))]
     #[test]
     fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
         let _ = Mesh::from_stl(&bytes, 1.0);

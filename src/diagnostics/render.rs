@@ -79,7 +79,11 @@ pub fn to_short(file: &str, source: &str, diags: &[Diagnostic]) -> String {
         };
         out.push_str(&format!(
             "{file}:{}:{}: {sev}[{}]: {}\n",
-            p.line, p.column, d.code, d.message
+            p.line,
+            p.column,
+            d.code,
+            // One line per diagnostic is the format's contract (editors' errorformat).
+            d.message.replace(['\n', '\r'], " ")
         ));
     }
     out

@@ -269,6 +269,12 @@ fn syntax_error(source: &str, base: usize, e: &pest::error::Error<Rule>) -> Diag
     let span = Span::new(at, at + token.len());
     let found = if token.is_empty() {
         "end of file".to_string()
+    } else if token == "\n" || token == "\r" {
+        "end of line".to_string()
+    } else if token.chars().any(char::is_control) {
+        // A tab or another control character: named by its escape, never printed raw (a
+        // diagnostic stays one line in the short format).
+        format!("`{}`", token.escape_default())
     } else {
         format!("`{token}`")
     };
