@@ -329,28 +329,9 @@ fn rolling_over_a_convex_ridge_is_one_contact() {
     }
 }
 
-/// The grid index against testing every triangle, on a rough 39 762-triangle surface
-/// (141 × 141 squares of 1 mm, heights random in ±0.3 mm, like the rough pedestal top of
-/// the sugarcane study) and 3 000 random spheres of 1 mm around it with a 0.2 mm reach:
-/// the same contacts, bit for bit (point, normal, overlap, feature), in the same number.
-/// Where a touch at a shared edge or vertex is reported once, the two searches may keep
-/// it through different triangles (the first visited): such contacts must agree in point
-/// and normal to the mesh tolerance (1e-9 of the mesh size) instead.
-#[test]
-fn grid_index_matches_brute_force_on_rough_mesh() {
-    let n = 141;
-    let h = 1e-3;
-    let mut s: u64 = 987654321;
-    let mut rnd = move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let z: Vec<f64> = (0..(n + 1) * (n + 1))
-        .map(|_| 3e-4 * (2.0 * rnd() - 1.0))
-        .collect();
-    let p = |i: usize, j: usize| Vec3::new(i as f64 * h, j as f64 * h, z[i * (n + 1) + j]);
+/// An `n` × `n` mesh of `h`-sized squares, two triangles each, vertex heights `z(i, j)`.
+fn height_mesh(n: usize, h: f64, z: impl Fn(usize, usize) -> f64) -> Mesh {
+    let p = |i: usize, j: usize| Vec3::new(i as f64 * h, j as f64 * h, z(i, j));
     let mut tris = Vec::new();
     for i in 0..n {
         for j in 0..n {
@@ -358,18 +339,31 @@ fn grid_index_matches_brute_force_on_rough_mesh() {
             tris.push([p(i, j), p(i + 1, j + 1), p(i, j + 1)]);
         }
     }
-    let m = Mesh::from_triangles(tris).unwrap();
-    assert!(m.len() > 39_000);
-    let size = n as f64 * h;
+    Mesh::from_triangles(tris).unwrap()
+}
+
+/// The grid index (with its cell and triangle boxes and plane distances) against testing
+/// every triangle, for 3 000 random spheres of 1 mm with a 0.2 mm reach, centres within ±`zr` of
+/// the mesh: the same contacts, bit for bit (point, normal, overlap, feature), in the same
+/// number; and `touches` exactly when there is a contact. Where a touch at a shared edge
+/// or vertex is reported once, the two searches may keep it through different triangles
+/// (the first visited): such contacts must agree in point and normal to the mesh
+/// tolerance (1e-9 of the mesh size) instead. Returns how many spheres touch.
+fn grid_matches_brute_force(m: &Mesh, size: f64, zr: f64, rnd: &mut dyn FnMut() -> f64) -> usize {
     let (mut touched, mut exact) = (0, 0);
     for _ in 0..3000 {
-        let c = Vec3::new(size * rnd(), size * rnd(), 1.5e-3 * (2.0 * rnd() - 1.0));
+        let c = Vec3::new(size * rnd(), size * rnd(), zr * (2.0 * rnd() - 1.0));
         let (r, reach) = (1e-3, 2e-4);
         let mut grid = Vec::new();
         m.contacts(&c, r, reach, &mut grid);
         let mut brute = Vec::new();
         m.contacts_brute_force(&c, r, reach, &mut brute);
         assert_eq!(grid.len(), brute.len(), "at {c:?}: {grid:?} vs {brute:?}");
+        assert_eq!(
+            m.touches(&c, r, reach),
+            !brute.is_empty(),
+            "touches at {c:?}"
+        );
         touched += usize::from(!grid.is_empty());
         for g in &grid {
             if brute.contains(g) {
@@ -384,8 +378,46 @@ fn grid_index_matches_brute_force_on_rough_mesh() {
         }
     }
     eprintln!("{touched} of 3000 spheres touch; {exact} contacts bit-identical");
+    touched
+}
+
+fn lcg(mut s: u64) -> impl FnMut() -> f64 {
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// On a rough 39 762-triangle surface (141 × 141 squares of 1 mm, heights random in
+/// ±0.3 mm, like the rough pedestal top of the sugarcane study).
+#[test]
+fn grid_index_matches_brute_force_on_rough_mesh() {
+    let n = 141;
+    let mut rnd = lcg(987654321);
+    let z: Vec<f64> = (0..(n + 1) * (n + 1))
+        .map(|_| 3e-4 * (2.0 * rnd() - 1.0))
+        .collect();
+    let m = height_mesh(n, 1e-3, |i, j| z[i * (n + 1) + j]);
+    assert!(m.len() > 39_000);
+    let touched = grid_matches_brute_force(&m, n as f64 * 1e-3, 1.5e-3, &mut rnd);
     assert!(
         touched > 1000,
         "too few spheres touch the surface: {touched}"
+    );
+}
+
+/// On a flat floor of 39 762 triangles of 0.33 mm (`calib bench --floor-triangles 40000`):
+/// a sphere resting on it spans dozens of cells and coplanar triangles, of which the boxes
+/// keep the few under its contact.
+#[test]
+fn grid_index_matches_brute_force_on_fine_flat_mesh() {
+    let n = 141;
+    let m = height_mesh(n, 3.3e-4, |_, _| 0.0);
+    let touched = grid_matches_brute_force(&m, n as f64 * 3.3e-4, 1.5e-3, &mut lcg(12345));
+    assert!(
+        (1000..2900).contains(&touched),
+        "spheres touching the surface: {touched} (some must touch, some not)"
     );
 }

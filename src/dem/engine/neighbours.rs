@@ -363,7 +363,6 @@ impl Simulation {
             let p = pr[s];
             let c = Vec3::new(p[0], p[1], p[2]);
             let mut m = 0u64;
-            let mut tmp = Vec::new();
             for (k, w) in walls.iter().enumerate() {
                 let Some(wn) = now.get(k) else {
                     return u64::MAX;
@@ -372,10 +371,8 @@ impl Simulation {
                     m |= 1 << k;
                     continue;
                 }
-                tmp.clear();
                 let local = wn.rot.inverse() * (c - wn.trans);
-                w.surface.contacts(&local, p[3], sskin[s] + gap, &mut tmp);
-                if !tmp.is_empty() {
+                if w.surface.touches(&local, p[3], sskin[s] + gap) {
                     m |= 1 << k;
                 }
             }

@@ -139,6 +139,21 @@ pub struct Mesh {
     items: Vec<u32>,
     /// Per triangle: the cell of its box's low corner (where a query visits it first).
     first: Vec<[usize; 3]>,
+    /// Per cell: the union of its triangles' boxes (low corner, high corner), so a query
+    /// skips the cells whose triangles are all out of reach (a sphere on a fine flat mesh
+    /// spans dozens of cells of which a few hold triangles near its contact).
+    cell_box: Vec<[Vec3; 2]>,
+}
+
+/// Squared distance from `c` to the box `lo`..`hi` (0 inside).
+#[inline(always)]
+fn box_dist2(c: &Vec3, lo: &Vec3, hi: &Vec3) -> f64 {
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = (lo[k] - c[k]).max(c[k] - hi[k]).max(0.0);
+        d2 += e * e;
+    }
+    d2
 }
 
 impl Mesh {
@@ -218,6 +233,7 @@ impl Mesh {
             start: Vec::new(),
             items: Vec::new(),
             first: Vec::new(),
+            cell_box: Vec::new(),
         };
         mesh.fill_grid();
         Ok(mesh)
@@ -316,20 +332,39 @@ impl Mesh {
             items[fill[c] as usize] = t as u32;
             fill[c] += 1;
         });
+        let inf = Vec3::repeat(f64::INFINITY);
+        self.cell_box = (0..n_cells)
+            .map(|c| {
+                items[count[c] as usize..count[c + 1] as usize].iter().fold(
+                    [inf, -inf],
+                    |[lo, hi], &t| {
+                        let tri = &self.tris[t as usize];
+                        [lo.inf(&tri.lo), hi.sup(&tri.hi)]
+                    },
+                )
+            })
+            .collect();
         self.start = count;
         self.items = items;
         self.first = ranges.iter().map(|r| r.0).collect();
     }
 }
 
-impl Surface for Mesh {
-    fn contacts(&self, c: &Vec3, radius: f64, reach: f64, out: &mut Vec<WallContact>) {
-        let range = radius + reach;
+impl Mesh {
+    /// Calls `f(t, triangle)` for each triangle that may lie within `range` of `c` (each
+    /// once, in grid order) until `f` returns true; returns whether one did.
+    #[inline]
+    fn near_triangles(&self, c: &Vec3, range: f64, mut f: impl FnMut(u32, &Tri) -> bool) -> bool {
         let (qlo, qhi) = (c.add_scalar(-range), c.add_scalar(range));
         if (0..3).any(|k| qhi[k] < self.lo[k] - self.tol || qlo[k] > self.hi[k] + self.tol) {
-            return;
+            return false;
         }
-        let start = out.len();
+        // A triangle (or a cell's triangles) whose box, or plane, is farther than `range`
+        // from the centre cannot report a contact (its closest point lies in its box and
+        // on its plane); `tol` keeps the test conservative against rounding, so the
+        // contacts are exactly those of testing every triangle in the query box.
+        let lim = range + self.tol;
+        let lim2 = lim * lim;
         let (a, b) = self.cell_range(&qlo, &qhi);
         for k in a[2]..=b[2] {
             for j in a[1]..=b[1] {
@@ -337,34 +372,66 @@ impl Surface for Mesh {
                     let cell = self.index(i, j, k);
                     let items =
                         &self.items[self.start[cell] as usize..self.start[cell + 1] as usize];
+                    if items.is_empty() {
+                        continue;
+                    }
+                    let [blo, bhi] = &self.cell_box[cell];
+                    if box_dist2(c, blo, bhi) > lim2 {
+                        continue;
+                    }
                     for &t in items {
                         let tri = &self.tris[t as usize];
                         if (0..3).any(|m| tri.hi[m] < qlo[m] || tri.lo[m] > qhi[m]) {
                             continue;
                         }
+                        if box_dist2(c, &tri.lo, &tri.hi) > lim2
+                            || tri.n.dot(&(c - tri.v[0])).abs() > lim
+                        {
+                            continue;
+                        }
                         // Visit a triangle only in the first cell it shares with the query.
-                        let f = &self.first[t as usize];
-                        let first = [f[0].max(a[0]), f[1].max(a[1]), f[2].max(a[2])];
+                        let fc = &self.first[t as usize];
+                        let first = [fc[0].max(a[0]), fc[1].max(a[1]), fc[2].max(a[2])];
                         if first != [i, j, k] {
                             continue;
                         }
-                        let p = tri.closest(c);
-                        let fallback = if (c - p).dot(&tri.n) >= 0.0 {
-                            tri.n
-                        } else {
-                            -tri.n
-                        };
-                        push_contact(c, p, fallback, radius, reach, t, out);
+                        if f(t, tri) {
+                            return true;
+                        }
                     }
                 }
             }
         }
+        false
+    }
+}
+
+impl Surface for Mesh {
+    fn contacts(&self, c: &Vec3, radius: f64, reach: f64, out: &mut Vec<WallContact>) {
+        let start = out.len();
+        self.near_triangles(c, radius + reach, |t, tri| {
+            let p = tri.closest(c);
+            let fallback = if (c - p).dot(&tri.n) >= 0.0 {
+                tri.n
+            } else {
+                -tri.n
+            };
+            push_contact(c, p, fallback, radius, reach, t, out);
+            false
+        });
         resolve(out, start, self.tol, |f, q| {
             self.tris[f as usize].closest_if_near(q, self.tol)
         });
         for w in &mut out[start..] {
             w.feature = self.tris[w.feature as usize].id;
         }
+    }
+    /// Whether any triangle is within reach, without resolving the contacts (the nearest
+    /// one always survives `resolve`, so this is `contacts` non-empty).
+    fn touches(&self, c: &Vec3, radius: f64, reach: f64) -> bool {
+        self.near_triangles(c, radius + reach, |_, tri| {
+            radius - (c - tri.closest(c)).norm() > -reach
+        })
     }
     fn bounds(&self) -> (Vec3, Vec3) {
         (self.lo, self.hi)

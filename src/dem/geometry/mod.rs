@@ -26,6 +26,13 @@ pub trait Surface: Send + Sync + std::fmt::Debug {
     /// Push every contact of the sphere (`centre`, `radius`, local frame) with this surface
     /// whose overlap is > −`reach` (reach ≥ 0 lets cohesive models see near contacts).
     fn contacts(&self, centre: &Vec3, radius: f64, reach: f64, out: &mut Vec<WallContact>);
+    /// Whether [`Surface::contacts`] would report anything (the neighbour rebuild's wall
+    /// candidates); surfaces with many features answer it without resolving them.
+    fn touches(&self, centre: &Vec3, radius: f64, reach: f64) -> bool {
+        let mut v = Vec::new();
+        self.contacts(centre, radius, reach, &mut v);
+        !v.is_empty()
+    }
     /// Axis-aligned bounding box (local frame), for the neighbour grid and checks.
     fn bounds(&self) -> (Vec3, Vec3);
 }
