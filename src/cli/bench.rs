@@ -218,6 +218,8 @@ struct One {
     particles: usize,
     spheres: usize,
     pairs: (usize, usize, usize),
+    /// Wall seconds in (rebuild, pair pass, body pass) over the timed steps.
+    passes: [f64; 3],
 }
 
 fn one(args: &Args) -> Result<One, String> {
@@ -238,6 +240,7 @@ fn one(args: &Args) -> Result<One, String> {
     let mut sim = Simulation::new(&scene, &opts).map_err(|e| e.to_string())?;
     sim.run_steps(1).map_err(|e| e.to_string())?;
     let r0 = sim.neighbour_rebuilds();
+    let p0 = sim.pass_seconds();
     let t0 = Instant::now();
     sim.run_steps(args.steps).map_err(|e| e.to_string())?;
     let wall_s = t0.elapsed().as_secs_f64();
@@ -252,6 +255,10 @@ fn one(args: &Args) -> Result<One, String> {
         particles: n,
         spheres: snap.spheres.len(),
         pairs: sim.pair_counts(),
+        passes: {
+            let p1 = sim.pass_seconds();
+            [0, 1, 2].map(|k| p1[k] - p0[k])
+        },
     })
 }
 
@@ -290,6 +297,10 @@ pub fn run(args: &Args) -> ExitCode {
                 runs.len()
             );
             println!("wall_s                {:.3}", last.wall_s);
+            println!(
+                "passes_s              rebuild {:.3}  pairs {:.3}  bodies {:.3}",
+                last.passes[0], last.passes[1], last.passes[2]
+            );
             if args.floor_triangles > 0 {
                 println!(
                     "floor                 mesh of >= {} triangles",
@@ -313,6 +324,11 @@ pub fn run(args: &Args) -> ExitCode {
                 "particle_steps_per_s": median,
                 "all_particle_steps_per_s": ps,
                 "wall_s": last.wall_s,
+                "passes_s": {
+                    "rebuild": last.passes[0],
+                    "pairs": last.passes[1],
+                    "bodies": last.passes[2],
+                },
                 "mean_bed_height_m": last.bed,
                 "neighbour_rebuilds": last.rebuilds,
                 "pairs_listed": last.pairs.0,

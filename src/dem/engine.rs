@@ -235,6 +235,9 @@ struct Body {
     l: Vec3,
     w: Vec3,
     mass: f64,
+    /// dt / mass and (dt / 2) / mass (the step is fixed: the same divisions every step).
+    dt_m: f64,
+    half_dt_m: f64,
     inertia: Vec3,
     inv_inertia: Vec3,
     rot: Rot,
@@ -321,6 +324,9 @@ pub struct Simulation {
     acc: Vec<[f64; 6]>,
     need_rebuild: bool,
     rebuilds: u64,
+    /// Wall seconds spent in the neighbour rebuild, the pair pass and the body pass (for
+    /// `calib bench`; read nowhere in the step).
+    pass_s: [f64; 3],
     factories: Vec<FactoryState>,
     created_mass: f64,
     next_id: u64,
@@ -386,6 +392,7 @@ impl Simulation {
             acc: Vec::new(),
             need_rebuild: true,
             rebuilds: 0,
+            pass_s: [0.0; 3],
             factories,
             created_mass: 0.0,
             next_id: 0,
@@ -442,6 +449,8 @@ impl Simulation {
             l,
             w,
             mass: mp.mass,
+            dt_m: self.p.dt / mp.mass,
+            half_dt_m: 0.5 * self.p.dt / mp.mass,
             inertia: mp.inertia,
             inv_inertia: mp.inertia.map(|i| 1.0 / i),
             rot: Rot::of(&mp.inertia, point),
@@ -474,6 +483,10 @@ impl Simulation {
     }
     pub fn neighbour_rebuilds(&self) -> u64 {
         self.rebuilds
+    }
+    /// Wall seconds spent so far in (neighbour rebuilds, pair passes, body passes).
+    pub fn pass_seconds(&self) -> [f64; 3] {
+        self.pass_s
     }
     /// (pairs in the Verlet list, pairs in contact at the last step, pairs across
     /// neighbour blocks).
@@ -752,12 +765,19 @@ impl Simulation {
         if self.steps % tick == 0 && self.factories.iter().any(|f| !f.done) {
             self.insert();
         }
+        let t0 = std::time::Instant::now();
         if self.need_rebuild {
             self.rebuild();
         }
         self.update_walls();
+        let t1 = std::time::Instant::now();
         self.pair_pass()?;
+        let t2 = std::time::Instant::now();
         self.body_pass()?;
+        let t3 = std::time::Instant::now();
+        for (acc, (a, b)) in self.pass_s.iter_mut().zip([(t0, t1), (t1, t2), (t2, t3)]) {
+            *acc += (b - a).as_secs_f64();
+        }
         self.steps += 1;
         self.time = self.steps as f64 * self.p.dt;
         Ok(())
@@ -1058,7 +1078,7 @@ impl Simulation {
             wall_now: &self.wall_now,
         };
         let merge = |a: BodyReport, b: BodyReport| BodyReport {
-            moved: a.moved.max(b.moved),
+            moved: a.moved || b.moved,
             bad: match (a.bad, b.bad) {
                 (Some(x), Some(y)) => Some(if y.0 < x.0 { y } else { x }),
                 (x, None) => x,
@@ -1092,7 +1112,7 @@ impl Simulation {
                 ),
             ));
         }
-        if rep.moved > 1.0 {
+        if rep.moved {
             self.need_rebuild = true;
         }
         Ok(())

@@ -218,8 +218,8 @@ pub(super) struct BodyChunk<'a> {
 
 #[derive(Clone, Debug, Default)]
 pub(super) struct BodyReport {
-    /// Largest (displacement since the rebuild / half the sphere's skin)²: > 1 → rebuild.
-    pub(super) moved: f64,
+    /// Whether a sphere moved more than half its skin since the rebuild: rebuild.
+    pub(super) moved: bool,
     /// First (lowest index) body with a non-finite state, and what.
     pub(super) bad: Option<(usize, String)>,
     pub(super) speed2: f64,
@@ -265,7 +265,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         // The body's wall contacts act in parallel on its mass (a clump lying on a floor,
         // or on a container cap that coincides with a table plane): each is damped with
         // m/N, N the wall contacts held from the last step (see `pair_pass`).
-        let wall_m_eff = body.mass / body.walls.len().max(1) as f64;
+        let mut wall_m_eff = None;
         for s in body.first as usize..(body.first + body.count) as usize {
             let ls = s - first_body_sphere;
             // Intra-block pairs were summed in pair order by the pair pass; add the
@@ -275,6 +275,10 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
             let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
             let mask = ctx.wall_mask[s];
             if mask != 0 && !ctx.walls.is_empty() {
+                // Only `wall_forces` changes `body.walls`: computed at its first call, this
+                // is the count from the last step.
+                let wall_m_eff =
+                    *wall_m_eff.get_or_insert_with(|| body.mass / body.walls.len().max(1) as f64);
                 wall_forces(
                     ctx,
                     body,
@@ -297,7 +301,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
             }
         }
         // Integrate (leapfrog).
-        body.v += f * (dt / body.mass);
+        body.v += f * body.dt_m;
         body.x += body.v * dt;
         body.l += t * dt;
         let m = turn(body, dt);
@@ -307,7 +311,7 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         // Spheres follow. The contact law sees velocities extrapolated to the next force
         // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
         // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
-        let vp = body.v + f * (0.5 * dt / body.mass);
+        let vp = body.v + f * body.half_dt_m;
         let wp = match body.rot {
             Rot::Point | Rot::Iso => (body.l + t * (0.5 * dt)) * body.inv_inertia.x,
             _ => body.w + inv_inertia_world(body, &m, &(t * (0.5 * dt))),
@@ -327,7 +331,8 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
             let xb = ctx.at_build[s];
             let d2 = (x.x - xb[0]).powi(2) + (x.y - xb[1]).powi(2) + (x.z - xb[2]).powi(2);
             let half = 0.5 * ctx.skin[s];
-            rep.moved = rep.moved.max(d2 / (half * half));
+            // d2 > half² exactly when d2 / half² > 1 in floating point (positive finite).
+            rep.moved |= d2 > half * half;
         }
         if !ok && rep.bad.is_none() {
             rep.bad = Some((
