@@ -1,15 +1,13 @@
 //! A Gaussian-process surrogate of one noisy response over the coded factor box
-//! [−1, 1]^d: Matérn-5/2 kernel with one length scale per factor (ARD), a mean function
-//! (see [`Trend`]), a signal variance and a noise variance, all fitted by maximising the
+//! [−1, 1]^d: Matérn-5/2 kernel with one length scale per factor (ARD), a constant mean
+//! (the data's mean), a signal variance and a noise variance, all fitted by maximising the
 //! log marginal likelihood plus weak log-normal priors (a MAP estimate: with a handful of
 //! points in four dimensions the bare likelihood happily explains everything as noise or
 //! nothing as noise). The noise is estimated, never assumed: replicated points inform it
 //! through the likelihood, and [`pure_error`] reports the replicate-only estimate beside it.
 //!
 //! Rasmussen & Williams (2006), *Gaussian Processes for Machine Learning*, eqs. 2.25–2.26
-//! (prediction), 2.41–2.42 (explicit basis functions: the trend's GLS estimate and the
-//! variance it adds), 5.8–5.9 (log marginal likelihood and its gradient), 4.17 (Matérn
-//! ν = 5/2).
+//! (prediction), 5.8–5.9 (log marginal likelihood and its gradient), 4.17 (Matérn ν = 5/2).
 //!
 //! Everything is plain scalar f64 arithmetic in a fixed order (own Cholesky, no BLAS, no
 //! fused multiply–add): the same data give the same surrogate bit for bit on any x86-64.
@@ -27,41 +25,6 @@ const LOG_SN2: (f64, f64) = (-13.8, 0.7); // noise variance 1e-6 … 2
 const PRIOR_LS: (f64, f64) = (0.2, 1.0);
 const PRIOR_SF2: (f64, f64) = (0.0, 1.5);
 const PRIOR_SN2: (f64, f64) = (-3.0, 2.0);
-
-/// The mean function of the process.
-///
-/// `Constant`: the data's mean, taken as known. `Linear`: β₀ + Σ βₘ xₘ over the coded
-/// factors, β estimated by generalised least squares under the fitted covariance and its
-/// uncertainty added to the predictive variance (universal kriging). Far from the data a
-/// constant-mean process returns to the data's mean; a DEM response is mostly monotone in
-/// its parameters (more friction, a steeper heap), and the linear trend carries that
-/// slope to the edges of the box, where a target outside the runs so far often lies.
-/// [`Gp::fit`] takes the linear trend once the data leave at least two degrees of freedom
-/// beyond its d + 1 coefficients.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Trend {
-    Constant,
-    Linear,
-}
-
-impl Trend {
-    /// The basis functions at coded point `p` (empty for the known constant mean).
-    fn basis(self, p: &[f64]) -> Vec<f64> {
-        match self {
-            Trend::Constant => Vec::new(),
-            Trend::Linear => std::iter::once(1.0).chain(p.iter().copied()).collect(),
-        }
-    }
-
-    /// The trend a fit to `n` points in `d` factors uses.
-    pub fn for_data(n: usize, d: usize) -> Trend {
-        if n >= d + 3 {
-            Trend::Linear
-        } else {
-            Trend::Constant
-        }
-    }
-}
 
 /// Fitted hyperparameters, in the standardised response's units.
 #[derive(Clone, Debug, PartialEq)]
@@ -81,17 +44,10 @@ pub struct Gp {
     mean: f64,
     scale: f64,
     pub hyper: Hyper,
-    pub trend: Trend,
     /// Lower Cholesky factor of K + σ²ₙ I, row-major n × n.
     chol: Vec<f64>,
-    /// (K + σ²ₙ I)⁻¹ (ỹ − F β).
+    /// (K + σ²ₙ I)⁻¹ ỹ.
     alpha: Vec<f64>,
-    /// The trend's coefficients β (standardised units; empty for `Constant`).
-    beta: Vec<f64>,
-    /// L⁻¹ F, one column of length n per basis function.
-    lf: Vec<Vec<f64>>,
-    /// Lower Cholesky factor of Fᵀ K⁻¹ F, row-major p × p.
-    fkf: Vec<f64>,
     /// Log marginal likelihood at the fitted hyperparameters (standardised data).
     pub log_likelihood: f64,
 }
@@ -261,40 +217,6 @@ fn bounds(d: usize) -> Vec<(f64, f64)> {
     b
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut s = 0.0;
-    for (x, y) in a.iter().zip(b) {
-        s += x * y;
-    }
-    s
-}
-
-/// The residuals of an ordinary least-squares fit of `trend` to `y`; `None` when the
-/// design cannot estimate it (points on a hyperplane).
-fn least_squares(x: &[Vec<f64>], y: &[f64], trend: Trend) -> Option<Vec<f64>> {
-    let f: Vec<Vec<f64>> = x.iter().map(|p| trend.basis(p)).collect();
-    let p = f.first()?.len();
-    let mut ftf = vec![0.0; p * p];
-    let mut fty = vec![0.0; p];
-    for (row, v) in f.iter().zip(y) {
-        for i in 0..p {
-            fty[i] += row[i] * v;
-            for j in 0..p {
-                ftf[i * p + j] += row[i] * row[j];
-            }
-        }
-    }
-    // a tiny ridge keeps a near-singular design from blowing the coefficients up
-    let ridge = 1e-10 * (0..p).map(|i| ftf[i * p + i]).fold(0.0, f64::max);
-    for i in 0..p {
-        ftf[i * p + i] += ridge;
-    }
-    cholesky(&mut ftf, p)?;
-    forward(&ftf, p, &mut fty);
-    backward(&ftf, p, &mut fty);
-    Some(f.iter().zip(y).map(|(row, v)| v - dot(row, &fty)).collect())
-}
-
 /// Standardisation of the responses: (mean, scale), scale 1 for constant data.
 fn standardise(y: &[f64]) -> (f64, f64) {
     let n = y.len() as f64;
@@ -316,16 +238,7 @@ impl Gp {
         }
         let d = x[0].len();
         let (mean, scale) = standardise(y);
-        let mut ys: Vec<f64> = y.iter().map(|v| (v - mean) / scale).collect();
-        // The hyperparameters are fitted to what the trend leaves (its ordinary least
-        // squares residuals); prediction then re-estimates the trend by GLS.
-        let mut trend = Trend::for_data(x.len(), d);
-        if trend != Trend::Constant {
-            match least_squares(x, &ys, trend) {
-                Some(r) => ys = r,
-                None => trend = Trend::Constant,
-            }
-        }
+        let ys: Vec<f64> = y.iter().map(|v| (v - mean) / scale).collect();
         let b = bounds(d);
         let mut starts: Vec<Vec<f64>> = Vec::new();
         for (ls, sn) in [(0.2, -3.0), (-0.7, -5.0), (1.0, -1.5), (0.2, -8.0)] {
@@ -345,13 +258,13 @@ impl Gp {
             }
         }
         let (_, theta) = best.ok_or("the surrogate's likelihood could not be evaluated")?;
-        Gp::with(x, y, hyper_of(&theta), trend)
+        Gp::with(x, y, hyper_of(&theta))
     }
 
-    /// A process with given hyperparameters (standardised units) and trend on data `x`, `y`.
-    pub fn with(x: &[Vec<f64>], y: &[f64], hyper: Hyper, trend: Trend) -> Result<Gp, String> {
+    /// A process with given hyperparameters (standardised units) on data `x`, `y`.
+    pub fn with(x: &[Vec<f64>], y: &[f64], hyper: Hyper) -> Result<Gp, String> {
         let (mean, scale) = standardise(y);
-        Gp::with_scale(x, y, hyper, mean, scale, trend)
+        Gp::with_scale(x, y, hyper, mean, scale)
     }
 
     fn with_scale(
@@ -360,65 +273,20 @@ impl Gp {
         hyper: Hyper,
         mean: f64,
         scale: f64,
-        trend: Trend,
     ) -> Result<Gp, String> {
-        let n = x.len();
         let ys: Vec<f64> = y.iter().map(|v| (v - mean) / scale).collect();
         let (chol, alpha, ll) =
             factor(x, &ys, &hyper).ok_or("the surrogate's covariance is singular")?;
-        let mut gp = Gp {
+        Ok(Gp {
             x: x.to_vec(),
             y: y.to_vec(),
             mean,
             scale,
             hyper,
-            trend: Trend::Constant,
             chol,
-            alpha: Vec::new(),
-            beta: Vec::new(),
-            lf: Vec::new(),
-            fkf: Vec::new(),
+            alpha,
             log_likelihood: ll,
-        };
-        if trend != Trend::Constant {
-            // β = (Fᵀ K⁻¹ F)⁻¹ Fᵀ K⁻¹ ỹ with K⁻¹ = L⁻ᵀ L⁻¹ (R&W eq. 2.42)
-            let lf: Vec<Vec<f64>> = (0..trend.basis(&x[0]).len())
-                .map(|j| {
-                    let mut c: Vec<f64> = x.iter().map(|p| trend.basis(p)[j]).collect();
-                    forward(&gp.chol, n, &mut c);
-                    c
-                })
-                .collect();
-            let p = lf.len();
-            let mut fkf = vec![0.0; p * p];
-            for i in 0..p {
-                for j in 0..p {
-                    fkf[i * p + j] = dot(&lf[i], &lf[j]);
-                }
-            }
-            if cholesky(&mut fkf, p).is_some() {
-                let mut ly = ys.clone();
-                forward(&gp.chol, n, &mut ly);
-                let mut beta: Vec<f64> = lf.iter().map(|c| dot(c, &ly)).collect();
-                forward(&fkf, p, &mut beta);
-                backward(&fkf, p, &mut beta);
-                let mut r = ly;
-                for (c, b) in lf.iter().zip(&beta) {
-                    for (ri, ci) in r.iter_mut().zip(c) {
-                        *ri -= b * ci;
-                    }
-                }
-                backward(&gp.chol, n, &mut r);
-                gp.trend = trend;
-                gp.alpha = r;
-                gp.beta = beta;
-                gp.lf = lf;
-                gp.fkf = fkf;
-                return Ok(gp);
-            }
-        }
-        gp.alpha = alpha;
-        Ok(gp)
+        })
     }
 
     /// The same process with extra observations, hyperparameters and standardisation
@@ -428,14 +296,7 @@ impl Gp {
         xs.extend_from_slice(x);
         let mut ys = self.y.clone();
         ys.extend_from_slice(y);
-        Gp::with_scale(
-            &xs,
-            &ys,
-            self.hyper.clone(),
-            self.mean,
-            self.scale,
-            self.trend,
-        )
+        Gp::with_scale(&xs, &ys, self.hyper.clone(), self.mean, self.scale)
     }
 
     /// Posterior of the latent response at coded point `p`, original units.
@@ -447,22 +308,9 @@ impl Gp {
             .iter()
             .map(|xi| h.signal_var * matern(scaled_dist(xi, p, &h.length)))
             .collect();
-        let mut m = dot(&k, &self.alpha);
+        let m: f64 = k.iter().zip(&self.alpha).map(|(a, b)| a * b).sum();
         forward(&self.chol, n, &mut k);
-        let mut var = h.signal_var - dot(&k, &k);
-        if self.trend != Trend::Constant {
-            // the trend's share: hᵀβ, and uᵀ (Fᵀ K⁻¹ F)⁻¹ u with u = h − Fᵀ K⁻¹ k* (R&W eq. 2.41)
-            let b = self.trend.basis(p);
-            m += dot(&b, &self.beta);
-            let mut u: Vec<f64> = b
-                .iter()
-                .zip(&self.lf)
-                .map(|(bi, c)| bi - dot(c, &k))
-                .collect();
-            forward(&self.fkf, u.len(), &mut u);
-            var += dot(&u, &u);
-        }
-        let var = var.max(0.0);
+        let var = (h.signal_var - k.iter().map(|v| v * v).sum::<f64>()).max(0.0);
         Prediction {
             mean: self.mean + self.scale * m,
             sd: self.scale * var.sqrt(),
@@ -526,7 +374,7 @@ mod tests {
             signal_var: 1.5,
             noise_var: 0.1,
         };
-        let gp = Gp::with(&x, &y, h.clone(), Trend::Constant).unwrap();
+        let gp = Gp::with(&x, &y, h.clone()).unwrap();
         let p = [0.2];
         let k12 = h.signal_var * matern(1.0 / 0.8);
         let (a, b, c) = (h.signal_var + h.noise_var, k12, h.signal_var + h.noise_var);
@@ -552,70 +400,6 @@ mod tests {
             got.sd,
             var.sqrt()
         );
-    }
-
-    /// With almost no signal variance, K ≈ σ²ₙ I: universal kriging is ordinary least
-    /// squares, its mean the fitted line and its variance σ²ₙ (1/n + (p − x̄)²/Sxx), the
-    /// variance of a fitted straight line (any regression text, e.g. Montgomery, *Design
-    /// and Analysis of Experiments*, §10.4).
-    #[test]
-    fn a_linear_trend_without_signal_is_ordinary_least_squares() {
-        let x: Vec<Vec<f64>> = [-1.0, -0.6, -0.1, 0.3, 0.8]
-            .iter()
-            .map(|v| vec![*v])
-            .collect();
-        let y = vec![1.0, 2.1, 2.9, 4.2, 4.8];
-        let h = Hyper {
-            length: vec![0.5],
-            signal_var: 1e-14,
-            noise_var: 0.04,
-        };
-        let gp = Gp::with(&x, &y, h, Trend::Linear).unwrap();
-        assert_eq!(gp.trend, Trend::Linear);
-        let n = x.len() as f64;
-        let xm = x.iter().map(|p| p[0]).sum::<f64>() / n;
-        let ym = y.iter().sum::<f64>() / n;
-        let sxx: f64 = x.iter().map(|p| (p[0] - xm).powi(2)).sum();
-        let sxy: f64 = x.iter().zip(&y).map(|(p, v)| (p[0] - xm) * (v - ym)).sum();
-        let slope = sxy / sxx;
-        let (_, scale) = standardise(&y);
-        for p in [-0.8, 0.0, 1.0] {
-            let got = gp.predict(&[p]);
-            let mean = ym + slope * (p - xm);
-            let sd = scale * (0.04 * (1.0 / n + (p - xm).powi(2) / sxx)).sqrt();
-            // tolerance: the 1e-14 signal variance perturbs at the 1e-7 level
-            assert!(
-                (got.mean - mean).abs() < 1e-6,
-                "{p}: {} vs {mean}",
-                got.mean
-            );
-            assert!((got.sd - sd).abs() < 1e-6, "{p}: {} vs {sd}", got.sd);
-        }
-    }
-
-    #[test]
-    fn a_linear_trend_carries_the_slope_beyond_the_data() {
-        // y = 30 + 8x sampled on [−1, 0]; at x = 1 the truth is 38
-        let x: Vec<Vec<f64>> = (0..6).map(|i| vec![-1.0 + 0.2 * i as f64]).collect();
-        let y: Vec<f64> = x.iter().map(|p| 30.0 + 8.0 * p[0]).collect();
-        let h = Hyper {
-            length: vec![0.3],
-            signal_var: 0.5,
-            noise_var: 1e-4,
-        };
-        let linear = Gp::with(&x, &y, h.clone(), Trend::Linear)
-            .unwrap()
-            .predict(&[1.0]);
-        let constant = Gp::with(&x, &y, h, Trend::Constant)
-            .unwrap()
-            .predict(&[1.0]);
-        // the line's own extrapolation is exact (the residuals are zero): 1e-6
-        assert!((linear.mean - 38.0).abs() < 1e-6, "{}", linear.mean);
-        // a constant mean falls back to the data's mean, 26, far from the truth
-        assert!((constant.mean - 26.0).abs() < 0.5, "{}", constant.mean);
-        // and the fit chooses the trend once there are d + 3 points
-        assert_eq!(Gp::fit(&x, &y).unwrap().trend, Trend::Linear);
-        assert_eq!(Gp::fit(&x[..3], &y[..3]).unwrap().trend, Trend::Constant);
     }
 
     #[test]
@@ -683,7 +467,6 @@ mod tests {
                 signal_var: 1.0,
                 noise_var: 1e-4,
             },
-            Trend::Constant,
         )
         .unwrap();
         let before = gp.predict(&[0.0]);
