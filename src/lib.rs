@@ -5,6 +5,9 @@
 //! [`dem`] engine) → [`doe`] and [`stats`] (designs, regression, ANOVA, optimisation).
 //! Only [`cli`] touches files.
 #![deny(unsafe_code)]
+// No `unwrap()` outside tests: a failure is a diagnostic or an error value, never a panic.
+#![deny(clippy::unwrap_used)]
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 pub mod calibrate;
 pub mod check;
 pub mod cli;

@@ -2,7 +2,7 @@
 //! surviving a kill, and reports independent of the job count.
 
 use calib::check::check;
-use calib::cli::check::DiskFiles;
+use calib::cli::files::DiskFiles;
 use calib::run::campaign::{self, Options, StageResult};
 use calib::run::store::{DirStore, MemoryStore, Store};
 use std::path::{Path, PathBuf};

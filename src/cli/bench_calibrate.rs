@@ -4,7 +4,7 @@
 //! stage and for the classic chain (Box–Behnken surface → optimise → verify, with its
 //! follow-up). `calib synth` is the simulator: it prints one run's responses as JSON.
 
-use super::run::load;
+use super::files::load;
 use crate::run::campaign::{self, Options, StageResult};
 use crate::run::store::MemoryStore;
 use std::path::PathBuf;

@@ -1,10 +1,10 @@
 //! `calib check FILE...`: parse and check specs, print their diagnostics.
 
-use crate::check::{self, Files};
+use crate::check;
 use crate::diagnostics::render;
 use clap::ValueEnum;
 use std::io::{IsTerminal, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Clone, Copy, Debug, Default, ValueEnum)]
@@ -32,30 +32,7 @@ pub struct Args {
     pub print_spec: bool,
 }
 
-/// Answers the checker's file questions from disk, relative to the spec's folder.
-pub struct DiskFiles {
-    pub root: PathBuf,
-}
-
-impl DiskFiles {
-    pub fn beside(spec: &Path) -> Self {
-        DiskFiles {
-            root: spec.parent().map(Path::to_path_buf).unwrap_or_default(),
-        }
-    }
-    fn resolve(&self, path: &str) -> PathBuf {
-        self.root.join(path)
-    }
-}
-
-impl Files for DiskFiles {
-    fn exists(&self, path: &str) -> bool {
-        self.resolve(path).is_file()
-    }
-    fn read(&self, path: &str) -> Option<String> {
-        std::fs::read_to_string(self.resolve(path)).ok()
-    }
-}
+pub use super::files::DiskFiles;
 
 pub fn run(args: &Args) -> ExitCode {
     let mut json = Vec::new();

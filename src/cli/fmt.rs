@@ -84,7 +84,7 @@ pub fn run(args: &Args) -> ExitCode {
             continue;
         }
         if !args.check {
-            if let Err(e) = super::sim::write_atomic(path, formatted.as_bytes()) {
+            if let Err(e) = super::files::write_atomic(path, formatted.as_bytes()) {
                 eprintln!("error: cannot write {name}: {e}");
                 failed_io = true;
                 continue;

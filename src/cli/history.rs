@@ -1,9 +1,8 @@
 //! `calib history FILE`: the misfit of a spec over its revisions (from the store's
 //! history.jsonl), as a table and an SVG plot.
 
-use super::check::DiskFiles;
 use super::compare::err_exit;
-use super::sim::write_atomic;
+use super::files::{write_atomic, DiskFiles};
 use super::Format;
 use crate::diagnose::{history, plot};
 use std::path::PathBuf;

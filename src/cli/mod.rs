@@ -8,6 +8,7 @@ pub mod compare;
 pub mod csv;
 pub mod design;
 pub mod diagnose;
+pub mod files;
 pub mod fit;
 pub mod fmt;
 pub mod history;
@@ -36,6 +37,23 @@ use std::process::ExitCode;
 pub enum BackendArg {
     /// LIGGGHTS-PUBLIC (`liggghts` on the PATH; see docs/liggghts.md)
     Liggghts,
+}
+
+/// The spec and where its campaign's runs are kept, shared by `calib run` and
+/// `calib plan`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CampaignArgs {
+    /// The spec (a .calib file)
+    pub file: std::path::PathBuf,
+    /// Fidelity preset (default: the study's)
+    #[arg(long)]
+    pub fidelity: Option<String>,
+    /// Simulations run at once, one thread each (default: all cores)
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// The result store (default: .calib/ beside the spec)
+    #[arg(long)]
+    pub store: Option<std::path::PathBuf>,
 }
 
 /// `--backend liggghts [--processes N]`, shared by `calib sim` and `calib run`.

@@ -1,11 +1,11 @@
 //! `calib plan FILE`: the campaign's stages, runs per stage, the size of each simulation,
 //! and an estimate of the cost on this machine.
 
-use super::run::load;
+use super::files::{load, write_atomic};
 use super::Format;
 use crate::dem::{self, geometry::Plane};
 use crate::plan::{self, RunCount};
-use crate::run::store::{write_atomic, ENGINE_VERSION};
+use crate::run::store::ENGINE_VERSION;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -13,21 +13,13 @@ use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The spec to plan (a .calib file)
-    pub file: PathBuf,
-    /// The result store, where the engine's measured throughput is kept (default:
-    /// .calib/ beside the spec)
-    #[arg(long)]
-    pub store: Option<PathBuf>,
+    // The spec, its fidelity, the simulations at once (for the wall-time estimate) and
+    // the store (which also keeps the engine's measured throughput).
+    #[command(flatten)]
+    pub campaign: super::CampaignArgs,
     /// Measure the engine's throughput again instead of using the stored measurement
     #[arg(long)]
     pub remeasure: bool,
-    /// Fidelity preset (default: the study's)
-    #[arg(long)]
-    pub fidelity: Option<String>,
-    /// Simulations run at once, for the wall-time estimate (default: all cores)
-    #[arg(long)]
-    pub jobs: Option<usize>,
     #[arg(long, value_enum, default_value_t)]
     pub format: Format,
 }
@@ -208,11 +200,12 @@ fn count(c: &RunCount) -> String {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, _) = match load(&args.file, &Default::default()) {
+    let (spec, _) = match load(&args.campaign.file, &Default::default()) {
         Ok(s) => s,
         Err(c) => return c,
     };
     let fidelity = args
+        .campaign
         .fidelity
         .clone()
         .unwrap_or_else(|| spec.study.fidelity.clone());
@@ -222,6 +215,7 @@ pub fn run(args: &Args) -> ExitCode {
     }
     let s = plan::summary(&spec, &fidelity);
     let jobs = args
+        .campaign
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
@@ -229,8 +223,9 @@ pub fn run(args: &Args) -> ExitCode {
         .tests
         .values()
         .any(|t| t.backend == crate::check::Backend::Builtin);
-    let store = args.store.clone().unwrap_or_else(|| {
-        args.file
+    let store = args.campaign.store.clone().unwrap_or_else(|| {
+        args.campaign
+            .file
             .parent()
             .map_or_else(|| PathBuf::from("."), |d| d.to_path_buf())
             .join(".calib")

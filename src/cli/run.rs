@@ -1,37 +1,26 @@
 //! `calib run FILE`: the whole campaign, cached in the store, reports in `--out`.
 
-use super::check::DiskFiles;
+/// Kept for cli/compare.rs, which still imports them from here.
+pub use super::files::{load, load_meshes};
+use super::files::{write_atomic, DiskFiles};
 use super::progress::Progress;
-use super::sim::write_atomic;
-use crate::check::{self, BodyShape, Spec};
-use crate::diagnostics::render;
 use crate::report::{self, Provenance};
 use crate::run::campaign::{self, Options};
 use crate::run::execute::{Executor, LocalPool};
 use crate::run::slurm::Slurm;
 use crate::run::store::{DirStore, NoLock, ENGINE_VERSION};
 use sha2::{Digest, Sha256};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The spec
-    pub file: PathBuf,
-    /// Fidelity preset (default: the study's)
-    #[arg(long)]
-    pub fidelity: Option<String>,
-    /// Simulations run at once, one thread each (default: all cores)
-    #[arg(long)]
-    pub jobs: Option<usize>,
+    #[command(flatten)]
+    pub campaign: super::CampaignArgs,
     /// Where the reports go (default: out/<spec name>/)
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// The result store (default: .calib/ beside the spec)
-    #[arg(long)]
-    pub store: Option<PathBuf>,
     /// No progress on stderr
     #[arg(long, short)]
     pub quiet: bool,
@@ -63,45 +52,6 @@ pub enum ExecutorKind {
     Slurm,
 }
 
-/// Read and check a spec; diagnostics to stderr. Exit code 1 (errors) or 2 (I/O) on failure.
-pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCode> {
-    let source = std::fs::read_to_string(path).map_err(|e| {
-        eprintln!("error: cannot read {}: {e}", path.display());
-        ExitCode::from(2)
-    })?;
-    let (spec, diags) = check::check_with(&source, &DiskFiles::beside(path), opts);
-    if diags.has_errors() {
-        let color = std::io::stderr().is_terminal();
-        eprint!(
-            "{}",
-            render::to_terminal(
-                &path.display().to_string(),
-                &source,
-                &diags.into_sorted(),
-                color
-            )
-        );
-    }
-    spec.map(|s| (s, source)).ok_or(ExitCode::from(1))
-}
-
-/// The STL files of the spec's mesh bodies.
-pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Meshes, ExitCode> {
-    let mut meshes = crate::run::builtin::Meshes::new();
-    for t in spec.tests.values() {
-        for b in t.bodies.values() {
-            if let BodyShape::Mesh { path: p, .. } = &b.shape {
-                let bytes = std::fs::read(DiskFiles::beside(path).root.join(p)).map_err(|e| {
-                    eprintln!("error: cannot read mesh {p}: {e}");
-                    ExitCode::from(2)
-                })?;
-                meshes.insert(p.clone(), bytes);
-            }
-        }
-    }
-    Ok(meshes)
-}
-
 /// The SLURM executor of the command line: absolute paths, as the nodes will see them.
 fn slurm(args: &Args, store: &Path) -> Result<Slurm, String> {
     let abs = |p: &Path| {
@@ -111,7 +61,7 @@ fn slurm(args: &Args, store: &Path) -> Result<Slurm, String> {
         return Err("--cpus-per-task and --max-parallel must be at least 1".into());
     }
     Ok(Slurm {
-        spec_file: abs(&args.file)?,
+        spec_file: abs(&args.campaign.file)?,
         store_root: abs(store)?,
         calib: std::env::current_exe()
             .map_err(|e| format!("cannot find the calib binary for the tasks: {e}"))?,
@@ -166,15 +116,16 @@ fn writable(dir: &Path) -> Result<(), String> {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, source) = match load(&args.file, &args.engine.check_options()) {
+    let (spec, source) = match load(&args.campaign.file, &args.engine.check_options()) {
         Ok(s) => s,
         Err(c) => return c,
     };
-    let meshes = match load_meshes(&spec, &args.file) {
+    let meshes = match load_meshes(&spec, &args.campaign.file) {
         Ok(m) => m,
         Err(c) => return c,
     };
     let fidelity = args
+        .campaign
         .fidelity
         .clone()
         .unwrap_or_else(|| spec.study.fidelity.clone());
@@ -189,8 +140,9 @@ pub fn run(args: &Args) -> ExitCode {
         );
         return ExitCode::from(1);
     }
-    let dir = DiskFiles::beside(&args.file).root;
+    let dir = DiskFiles::beside(&args.campaign.file).root;
     let stem = args
+        .campaign
         .file
         .file_stem()
         .map_or("spec".to_string(), |s| s.to_string_lossy().to_string());
@@ -199,7 +151,11 @@ pub fn run(args: &Args) -> ExitCode {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&stem));
     let store = DirStore {
-        root: args.store.clone().unwrap_or_else(|| dir.join(".calib")),
+        root: args
+            .campaign
+            .store
+            .clone()
+            .unwrap_or_else(|| dir.join(".calib")),
     };
     // One campaign at a time on a store; a read-only store still serves what it holds.
     let _lock = match crate::run::store::lock_store(&store.root) {
@@ -225,6 +181,7 @@ pub fn run(args: &Args) -> ExitCode {
     }
     interrupt_notice();
     let jobs = args
+        .campaign
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let quiet = args.quiet;
@@ -279,7 +236,7 @@ pub fn run(args: &Args) -> ExitCode {
     let provenance = Provenance {
         calib_version: env!("CARGO_PKG_VERSION").into(),
         engine_version: ENGINE_VERSION.into(),
-        spec_file: args.file.display().to_string(),
+        spec_file: args.campaign.file.display().to_string(),
         spec_hash: Sha256::digest(source.as_bytes())
             .iter()
             .map(|b| format!("{b:02x}"))

@@ -184,7 +184,7 @@ fn ticker(clock: &crate::dem::Clock, done: &std::sync::atomic::AtomicBool, start
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let spec = match super::run::load(&args.file, &args.engine.check_options()) {
+    let spec = match super::files::load(&args.file, &args.engine.check_options()) {
         Ok((s, _)) => s,
         Err(code) => return code,
     };
@@ -236,7 +236,7 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    let meshes = match super::run::load_meshes(&spec, &args.file) {
+    let meshes = match super::files::load_meshes(&spec, &args.file) {
         Ok(m) => m,
         Err(code) => return code,
     };
@@ -394,7 +394,8 @@ pub fn run(args: &Args) -> ExitCode {
     }
 }
 
-pub use crate::run::store::write_atomic;
+/// Kept for the commands that still import it from here (cli/compare.rs, cli/diagnose.rs).
+pub use super::files::write_atomic;
 
 /// Writes `frames` and the final state `last` of test `test` into `dir` as
 /// `TEST_0000.vtp`, … and `TEST_final.vtp`, then `TEST.pvd`, the ParaView collection of

@@ -16,7 +16,7 @@ pub mod framing;
 pub mod index;
 
 use crate::check::{self, Files, NoFiles};
-use crate::cli::check::DiskFiles;
+use crate::cli::files::DiskFiles;
 use crate::diagnostics::Severity;
 use crate::span::{LineIndex, Span};
 use crate::syntax::{self, ast};

@@ -1,0 +1,76 @@
+//! The commands' files: reading and checking a spec ([`load`]), its meshes
+//! ([`load_meshes`]), the checker's view of the spec's folder ([`DiskFiles`]), and writing
+//! a file whole ([`write_atomic`]). Every command (and the language server) reads and
+//! writes through here, so no command imports another.
+
+use crate::check::{self, BodyShape, Files, Spec};
+use crate::diagnostics::render;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+pub use crate::run::store::write_atomic;
+
+/// Answers the checker's file questions from disk, relative to the spec's folder.
+pub struct DiskFiles {
+    pub root: PathBuf,
+}
+
+impl DiskFiles {
+    pub fn beside(spec: &Path) -> Self {
+        DiskFiles {
+            root: spec.parent().map(Path::to_path_buf).unwrap_or_default(),
+        }
+    }
+    fn resolve(&self, path: &str) -> PathBuf {
+        self.root.join(path)
+    }
+}
+
+impl Files for DiskFiles {
+    fn exists(&self, path: &str) -> bool {
+        self.resolve(path).is_file()
+    }
+    fn read(&self, path: &str) -> Option<String> {
+        std::fs::read_to_string(self.resolve(path)).ok()
+    }
+}
+
+/// Read and check a spec; diagnostics to stderr. Exit code 1 (errors) or 2 (I/O) on failure.
+pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCode> {
+    let source = std::fs::read_to_string(path).map_err(|e| {
+        eprintln!("error: cannot read {}: {e}", path.display());
+        ExitCode::from(2)
+    })?;
+    let (spec, diags) = check::check_with(&source, &DiskFiles::beside(path), opts);
+    if diags.has_errors() {
+        let color = std::io::stderr().is_terminal();
+        eprint!(
+            "{}",
+            render::to_terminal(
+                &path.display().to_string(),
+                &source,
+                &diags.into_sorted(),
+                color
+            )
+        );
+    }
+    spec.map(|s| (s, source)).ok_or(ExitCode::from(1))
+}
+
+/// The STL files of the spec's mesh bodies.
+pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Meshes, ExitCode> {
+    let mut meshes = crate::run::builtin::Meshes::new();
+    for t in spec.tests.values() {
+        for b in t.bodies.values() {
+            if let BodyShape::Mesh { path: p, .. } = &b.shape {
+                let bytes = std::fs::read(DiskFiles::beside(path).root.join(p)).map_err(|e| {
+                    eprintln!("error: cannot read mesh {p}: {e}");
+                    ExitCode::from(2)
+                })?;
+                meshes.insert(p.clone(), bytes);
+            }
+        }
+    }
+    Ok(meshes)
+}
