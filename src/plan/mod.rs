@@ -4,9 +4,11 @@
 
 use crate::check::{ClimbMethod, GoalKind, Spec, Stage, SurfaceDesign};
 use crate::doe::{self, Range};
-use crate::run::RunRequest;
 use crate::units::{parse_unit, Dim};
 use serde::Serialize;
+
+pub mod request;
+pub use request::{default_point, request, resolve, resolve3, RequestError, RunRequest};
 
 /// What the campaign is fitted to: one response of one test at one condition, with the
 /// measured value it is aimed at (when there is one).
@@ -173,7 +175,7 @@ pub fn requests(
     seed: u64,
     fidelity: &str,
 ) -> Vec<RunRequest> {
-    let mut values = crate::run::default_point(spec);
+    let mut values = default_point(spec);
     for (name, v) in point.factors.iter().zip(&point.natural) {
         let (_, f) = parameter_unit(spec, name);
         values.insert(name.clone(), v * f);
@@ -495,7 +497,7 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
     use crate::check::{Shape, Timestep, Val};
     let t = spec.tests.get(test)?;
     let fid = spec.fidelities.get(fidelity)?;
-    let point = crate::run::default_point(spec);
+    let point = default_point(spec);
     let val = |v: &Val| {
         v.eval(&|p| point.get(p).copied(), &|c| {
             t.conditions.get(c).map(|c| c.values[0])

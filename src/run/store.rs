@@ -359,7 +359,9 @@ struct Identity<'a> {
 /// The identity hash of a request (hex SHA-256). `extra` distinguishes runs whose result
 /// depends on more than the request (a recorded table's stage and row).
 pub fn run_hash(spec: &Spec, req: &RunRequest, extra: &str) -> String {
-    let r = |v: &Val| super::resolve(v, req);
+    // An unresolvable value is hashed as NaN (`null`), as before; the run itself then
+    // fails to lower, naming what the request lacks.
+    let r = |v: &Val| super::resolve(v, req).unwrap_or(f64::NAN);
     let id = Identity {
         engine: ENGINE_VERSION,
         test: &spec.tests[&req.test],

@@ -1,0 +1,147 @@
+//! Running LIGGGHTS: a work folder, the `liggghts` (or `mpirun -np N liggghts`) process,
+//! its errors, and the responses from its dumps.
+
+use super::dump::parse_dump;
+use super::input::input;
+use super::{FINAL_DUMP, FRAMES_DUMP, INPUT};
+use crate::check::{Liggghts, Spec};
+use crate::plan::RunRequest;
+use crate::run::builtin::{self, Meshes, RunError, RunOutput};
+use std::path::{Path, PathBuf};
+
+/// `ERROR` lines of a LIGGGHTS log or output.
+fn errors(text: &str) -> Vec<String> {
+    text.lines()
+        .filter(|l| l.trim_start().starts_with("ERROR"))
+        .map(|l| l.trim().to_string())
+        .collect()
+}
+
+static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// A fresh work folder under the system's temporary folder.
+fn work_dir() -> Result<PathBuf, RunError> {
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let dir = std::env::temp_dir().join(format!("calib-liggghts-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| RunError::Lower(format!("cannot create {}: {e}", dir.display())))?;
+    Ok(dir)
+}
+
+/// The command that runs LIGGGHTS on `in.calib` in `dir`.
+fn command(cfg: &Liggghts, dir: &Path) -> std::process::Command {
+    let exe = cfg.executable.clone().unwrap_or_else(|| "liggghts".into());
+    let mut c = if cfg.processes > 1 {
+        let mut c = std::process::Command::new("mpirun");
+        // Open MPI refuses root (containers, CI) without these.
+        c.args(["--allow-run-as-root", "--oversubscribe", "-np"])
+            .arg(cfg.processes.to_string())
+            .arg(exe);
+        c
+    } else {
+        std::process::Command::new(exe)
+    };
+    c.args(["-in", INPUT, "-log", "log.liggghts", "-echo", "none"])
+        .current_dir(dir)
+        .stdin(std::process::Stdio::null());
+    c
+}
+
+/// Run a request on LIGGGHTS and compute the test's responses with the built-in
+/// response functions. The work folder is removed after a success (unless the environment
+/// sets `CALIB_LIGGGHTS_KEEP`) and kept, named in the error, after a failure.
+pub fn run(
+    spec: &Spec,
+    req: &RunRequest,
+    meshes: &Meshes,
+    cfg: &Liggghts,
+) -> Result<RunOutput, RunError> {
+    if let Some(t) = spec.tests.get(&req.test) {
+        let run = &t.run;
+        let regional = run.settle.as_ref().is_some_and(|s| s.on.is_some());
+        if run.converge.is_some() || run.sink.is_some() || regional {
+            return Err(RunError::Lower(
+                "LIGGGHTS: `converged`, `settled(on ...)` and `sink` are not translated yet: \
+                 end the run with `settled(max ...)` or a time"
+                    .into(),
+            ));
+        }
+    }
+    let inp = input(spec, req, meshes, cfg)?;
+    let dir = work_dir()?;
+    let fail =
+        |m: String| RunError::Lower(format!("LIGGGHTS: {m} (work folder {})", dir.display()));
+    for (name, text) in
+        std::iter::once((INPUT.to_string(), inp.script.clone())).chain(inp.files.iter().cloned())
+    {
+        std::fs::write(dir.join(&name), text)
+            .map_err(|e| fail(format!("cannot write {name}: {e}")))?;
+    }
+    let out = command(cfg, &dir).output().map_err(|e| {
+        fail(format!(
+            "cannot start `{}`: {e} (is LIGGGHTS installed? see docs/liggghts.md)",
+            cfg.executable.as_deref().unwrap_or(if cfg.processes > 1 {
+                "mpirun"
+            } else {
+                "liggghts"
+            })
+        ))
+    })?;
+    let log = std::fs::read_to_string(dir.join("log.liggghts")).unwrap_or_default();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let mut errs = errors(&log);
+    if errs.is_empty() {
+        errs = errors(&stdout);
+    }
+    if !errs.is_empty() {
+        errs.dedup();
+        return Err(fail(errs.join("; ")));
+    }
+    if !out.status.success() {
+        let tail: Vec<&str> = stdout.lines().rev().take(5).collect();
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(fail(format!(
+            "exited with {}: {} {}",
+            out.status,
+            err.trim(),
+            tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+        )));
+    }
+    let text = std::fs::read_to_string(dir.join(FINAL_DUMP))
+        .map_err(|e| fail(format!("no final dump: {e}")))?;
+    let last = parse_dump(&text, inp.dt)
+        .map_err(fail)?
+        .pop()
+        .ok_or_else(|| fail("the final dump holds no frame".into()))?;
+    // A run that outlasts its feeds must hold every particle (LIGGGHTS drops what it
+    // cannot place; the built-in engine defers it): otherwise the two would differ.
+    let tick = 2e-3 + 2.0 * inp.dt;
+    if last.time > inp.feeds_end + tick && (last.bodies.len() as u64) < inp.expected_particles {
+        return Err(fail(format!(
+            "inserted {} of {} particles: the factory region is too small for the feed rate",
+            last.bodies.len(),
+            inp.expected_particles
+        )));
+    }
+    let frames = match std::fs::read_to_string(dir.join(FRAMES_DUMP)) {
+        Ok(t) => parse_dump(&t, inp.dt).map_err(fail)?,
+        Err(_) => Vec::new(),
+    };
+    let measured = builtin::responses(spec, req, &last, &frames)?;
+    if std::env::var_os("CALIB_LIGGGHTS_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    Ok(RunOutput {
+        responses: measured.values,
+        uncertainties: measured.uncertainties,
+        failed: measured.failed,
+        particles: last.bodies.len(),
+        steps: (last.time / inp.dt).round() as u64,
+        simulated_s: last.time,
+        ended: builtin::ended_at(&spec.tests[&req.test], req, last.time, inp.dt)?,
+        in_flight: measured.in_flight,
+        removed: 0,
+        final_snapshot: last,
+    })
+}
