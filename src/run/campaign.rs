@@ -11,9 +11,13 @@ use crate::calibrate::{self, Purpose};
 use crate::check::{GoalKind, Spec, Stage};
 use crate::doe::Range;
 use crate::plan::{self, Objective, Point};
-use crate::stats::{self, Fit, FitOptions, Model, Order};
+use crate::stats::{self, Fit};
 use indexmap::IndexMap;
 use serde::Serialize;
+pub use stages::StageKind;
+use stages::{Carried, Optimum, SurfaceFits, Walk};
+
+mod stages;
 
 /// How to run.
 #[derive(Clone, Debug)]
@@ -250,10 +254,6 @@ pub struct Campaign {
     pub verdict: Verdict,
 }
 
-/// What the surface stage hands the optimisation: factors, ranges, coded runs, and the
-/// reduced fit of each objective.
-type SurfaceState = (Vec<String>, Vec<Range>, Vec<Vec<f64>>, Vec<Fit>);
-
 struct Ctx<'a> {
     spec: &'a Spec,
     store: &'a dyn Store,
@@ -302,415 +302,29 @@ pub fn run_on(
         seen: IndexMap::new(),
         rows: Vec::new(),
     };
+    let mut walk = Walk {
+        objectives: &objectives,
+        alpha: spec.design.iter().find_map(|s| match s {
+            Stage::Screen { alpha, .. } => Some(*alpha),
+            _ => None,
+        }),
+        carried: Carried::default(),
+    };
     let mut stages: Vec<StageResult> = Vec::new();
     let mut stopped = None;
-    // State carried between stages.
-    let mut significant: Option<Vec<String>> = None;
-    let mut screen_model: Option<(f64, Vec<f64>)> = None;
-    let mut climb: Option<(Vec<String>, Vec<Point>, usize)> = None;
-    let mut surface: Option<SurfaceState> = None;
-    let mut optimum: Option<(Vec<String>, Vec<f64>, Vec<f64>)> = None;
-    let mut calibrated: Option<(CalibrateOut, calibrate::Calibration)> = None;
-    // A stage may hand over to another (a failed verification to its follow-up).
-    let mut extra: Vec<StageResult> = Vec::new();
-    let primary = objectives[0].clone();
-    let alpha_default = spec.design.iter().find_map(|s| match s {
-        Stage::Screen { alpha, .. } => Some(*alpha),
-        _ => None,
-    });
     for stage in &spec.design {
         // A stage that cannot proceed (a failed run, nothing significant) stops the
         // campaign with its reason; the reports still show every stage before it.
-        let mut one_stage = || -> Result<StageResult, String> {
-            match stage {
-                Stage::Screen {
-                    runs,
-                    centers,
-                    alpha,
-                } => {
-                    let (factors, design) = plan::screen_design(spec, *runs, *centers)?;
-                    let ranges = plan::ranges(spec, &factors);
-                    let points = plan::points(&design, &factors, &ranges);
-                    let ys = ctx.evaluate("screen", &points, &objectives)?;
-                    let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
-                    let model = Model::standard(Order::Linear, &factors);
-                    let fit = stats::fit(
-                        &design.runs,
-                        &y,
-                        &model,
-                        &FitOptions {
-                            ranges: Some(ranges),
-                            ..FitOptions::default()
-                        },
-                    )
-                    .map_err(|e| format!("screen: {e}"))?;
-                    let sig: Vec<String> = fit
-                        .coefficients
-                        .iter()
-                        .skip(1)
-                        .filter(|c| c.p.is_some_and(|p| p < *alpha))
-                        .map(|c| c.term.clone())
-                        .collect();
-                    let slopes = factors
-                        .iter()
-                        .map(|f| {
-                            fit.coefficients
-                                .iter()
-                                .find(|c| &c.term == f)
-                                .map_or(0.0, |c| c.coded)
-                        })
-                        .collect();
-                    screen_model = Some((fit.coefficients[0].coded, slopes));
-                    significant = Some(sig.clone());
-                    Ok(StageResult::Screen {
-                        response: primary.label(),
-                        unit: primary.unit.clone(),
-                        design: design_rows(&points, &y),
-                        factors,
-                        alpha: *alpha,
-                        significant: sig,
-                        fit: Box::new(fit),
-                    })
-                }
-                Stage::Climb {
-                    method,
-                    steps,
-                    factors,
-                } => {
-                    let factors = if factors.is_empty() {
-                        significant.clone().unwrap_or_default()
-                    } else {
-                        factors.clone()
-                    };
-                    if factors.is_empty() {
-                        Err("the screen found no significant factor, so there is nothing to climb: widen the ranges, add runs, or raise alpha".to_string())
-                    } else {
-                        let (intercept, slopes) = screen_model.clone().unwrap_or((0.0, Vec::new()));
-                        let free = plan::free_parameters(spec);
-                        let slopes: Vec<f64> = factors
-                            .iter()
-                            .map(|f| {
-                                free.iter()
-                                    .position(|g| g == f)
-                                    .and_then(|i| slopes.get(i))
-                                    .copied()
-                                    .unwrap_or(0.0)
-                            })
-                            .collect();
-                        let points = plan::climb_points(
-                            spec,
-                            &factors,
-                            *method,
-                            *steps,
-                            (intercept, &slopes),
-                            primary.target,
-                        )?;
-                        let ys = ctx.evaluate("climb", &points, &objectives)?;
-                        let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
-                        let rel: Vec<Option<f64>> = y
-                            .iter()
-                            .map(|v| primary.target.map(|t| 100.0 * (v - t).abs() / t.abs()))
-                            .collect();
-                        let best = best_step(&y, &rel, primary.kind);
-                        let steps_out = points
-                            .iter()
-                            .zip(&y)
-                            .zip(&rel)
-                            .enumerate()
-                            .map(|(i, ((p, v), r))| ClimbStep {
-                                step: i + 1,
-                                factors: named(&factors, &p.natural),
-                                response: *v,
-                                relative_error_percent: *r,
-                            })
-                            .collect();
-                        climb = Some((factors.clone(), points, best));
-                        Ok(StageResult::Climb {
-                            response: primary.label(),
-                            unit: primary.unit.clone(),
-                            factors,
-                            steps: steps_out,
-                            best_step: best + 1,
-                            target: primary.target,
-                        })
-                    }
-                }
-                Stage::Surface {
-                    design,
-                    centers,
-                    factors,
-                } => {
-                    let (factors, ranges) = match (&climb, factors.is_empty()) {
-                        (_, false) => (factors.clone(), plan::ranges(spec, factors)),
-                        (Some((f, path, best)), true) => {
-                            (f.clone(), plan::surface_ranges(path, *best))
-                        }
-                        (None, true) => {
-                            let f = significant
-                                .clone()
-                                .filter(|s| !s.is_empty())
-                                .unwrap_or_else(|| plan::free_parameters(spec));
-                            let r = plan::ranges(spec, &f);
-                            (f, r)
-                        }
-                    };
-                    let d = plan::surface_design(*design, factors.len(), *centers)?;
-                    let points = plan::points(&d, &factors, &ranges);
-                    let ys = ctx.evaluate("surface", &points, &objectives)?;
-                    let alpha = alpha_default.unwrap_or(0.05);
-                    let mut fits = Vec::new();
-                    let mut first = None;
-                    for (k, o) in objectives.iter().enumerate() {
-                        let y: Vec<f64> = ys.iter().map(|r| r[k]).collect();
-                        let model = Model::standard(Order::Quadratic, &factors);
-                        let opts = FitOptions {
-                            ranges: Some(ranges.clone()),
-                            ..FitOptions::default()
-                        };
-                        let full = stats::fit(&d.runs, &y, &model, &opts)
-                            .map_err(|e| format!("surface ({}): {e}", o.label()))?;
-                        let red = stats::backward(&d.runs, &y, &model, &opts, alpha)
-                            .map_err(|e| format!("surface reduction ({}): {e}", o.label()))?;
-                        if k == 0 {
-                            first = Some((y.clone(), full.clone(), red.clone()));
-                        }
-                        fits.push(red.fit);
-                    }
-                    let (y, full, red) = first.ok_or("no objective")?;
-                    surface = Some((factors.clone(), ranges.clone(), d.runs.clone(), fits));
-                    Ok(StageResult::Surface {
-                        response: primary.label(),
-                        unit: primary.unit.clone(),
-                        design: design_rows(&points, &y),
-                        factors,
-                        ranges,
-                        fit: Box::new(full),
-                        warnings: adequacy(&red.fit, alpha),
-                        reduced: Box::new(red.fit),
-                        removed: red.removed.iter().map(|r| r.term.clone()).collect(),
-                        alpha,
-                    })
-                }
-                Stage::Optimise { .. } => match &surface {
-                    None => Err("there is no response surface to optimise".to_string()),
-                    Some((factors, ranges, runs, fits)) => {
-                        let mut goals = Vec::new();
-                        for (o, f) in objectives.iter().zip(fits) {
-                            let fitted: Vec<f64> = f.runs.iter().map(|r| r.actual).collect();
-                            let (lo, hi) = fitted
-                                .iter()
-                                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                                    (a.min(*v), b.max(*v))
-                                });
-                            let goal = match (o.kind, o.target) {
-                                (GoalKind::Target, Some(t)) => stats::Goal::Target(t),
-                                (GoalKind::Maximise, _) => stats::Goal::Maximize,
-                                (GoalKind::Minimise, _) => stats::Goal::Minimize,
-                                (GoalKind::Target, None) => {
-                                    return Err(format!("{} has no measured target", o.label()))
-                                }
-                            };
-                            goals.push(stats::ResponseGoal::new(
-                                &o.label(),
-                                stats::Surface::of(f),
-                                goal,
-                                lo,
-                                hi,
-                            ));
-                        }
-                        let oo = stats::OptimizeOptions {
-                            starts: runs.clone(),
-                            seed: spec.study.seed,
-                            ranges: Some(ranges.clone()),
-                            ..stats::OptimizeOptions::default()
-                        };
-                        let mut opt = stats::optimize(&goals, factors.len(), &oo)
-                            .map_err(|e| format!("optimise: {e}"))?;
-                        // Equally desirable solutions (a target met on a whole set of
-                        // points) are ranked by how well the primary surface predicts
-                        // there: smallest x₀ᵀ(XᵀX)⁻¹x₀ first, the point a verification is
-                        // most likely to confirm, rather than wherever a start landed.
-                        let lev = |c: &[f64]| stats::leverage(&fits[0], c).unwrap_or(f64::MAX);
-                        let tier = |d: f64| (d * 1e6).round() as i64;
-                        opt.solutions.sort_by(|a, b| {
-                            tier(b.desirability)
-                                .cmp(&tier(a.desirability))
-                                .then(lev(&a.coded).total_cmp(&lev(&b.coded)))
-                        });
-                        let solutions: Vec<SolutionOut> = opt
-                            .solutions
-                            .iter()
-                            .map(|s| SolutionOut {
-                                factors: named(
-                                    factors,
-                                    s.natural
-                                        .as_deref()
-                                        .unwrap_or(&crate::doe::to_natural(&s.coded, ranges)),
-                                ),
-                                coded: s.coded.clone(),
-                                predicted: objectives
-                                    .iter()
-                                    .zip(&s.predicted)
-                                    .map(|(o, v)| (o.label(), *v))
-                                    .collect(),
-                                desirability: s.desirability,
-                            })
-                            .collect();
-                        // A factor no reduced model keeps has no say in the optimum: hold
-                        // it at the middle of its range rather than wherever a start left it
-                        // (often on a bound), and say so.
-                        let mut notes = opt.notes.clone();
-                        let dropped: Vec<usize> = (0..factors.len())
-                            .filter(|&i| {
-                                fits.iter().all(|f| {
-                                    f.model.terms.iter().all(|t| t.powers.get(i) == Some(&0))
-                                })
-                            })
-                            .collect();
-                        for s in opt.solutions.iter_mut() {
-                            for &i in &dropped {
-                                s.coded[i] = 0.0;
-                                s.natural = None;
-                            }
-                        }
-                        for &i in &dropped {
-                            let r = &ranges[i];
-                            notes.push(format!(
-                                "{} is in no term of the reduced model: held at the middle of its range, {}",
-                                factors[i],
-                                fmt_num(r.center())
-                            ));
-                        }
-                        if let Some(best) = opt.solutions.first() {
-                            optimum = Some((
-                                factors.clone(),
-                                crate::doe::to_natural(&best.coded, ranges),
-                                best.predicted.clone(),
-                            ));
-                        }
-                        Ok(StageResult::Optimise {
-                            factors: factors.clone(),
-                            goals: objectives.iter().map(|o| o.label()).collect(),
-                            solutions,
-                            solution_set_dimension: opt.solution_set_dimension,
-                            notes,
-                        })
-                    }
-                },
-                Stage::Calibrate {
-                    budget,
-                    initial,
-                    batch,
-                    factors,
-                    ..
-                } => {
-                    let (factors, ranges, prior) = match (&surface, &climb, factors.is_empty()) {
-                        (_, _, false) => (factors.clone(), plan::ranges(spec, factors), Vec::new()),
-                        (Some((f, r, runs, fits)), _, true) => {
-                            (f.clone(), r.clone(), surface_prior(runs, fits))
-                        }
-                        (None, Some((f, path, best)), true) => {
-                            (f.clone(), plan::surface_ranges(path, *best), Vec::new())
-                        }
-                        (None, None, true) => {
-                            let f = significant
-                                .clone()
-                                .filter(|s| !s.is_empty())
-                                .unwrap_or_else(|| plan::free_parameters(spec));
-                            let r = plan::ranges(spec, &f);
-                            (f, r, Vec::new())
-                        }
-                    };
-                    let (replicates, tolerance) = verify_settings(spec);
-                    let o = calibrate::Options {
-                        budget: *budget as usize,
-                        initial: *initial as usize,
-                        batch: *batch as usize,
-                        replicates,
-                        tolerance: Some(tolerance),
-                        seed: spec.study.seed,
-                        prior,
-                        ..calibrate::Options::default()
-                    };
-                    let (out, cal) =
-                        ctx.calibrate("calibrate", &objectives, &factors, &ranges, &o, false)?;
-                    let r = StageResult::Calibrate(Box::new(out.clone()));
-                    calibrated = Some((out, cal));
-                    Ok(r)
-                }
-                Stage::Verify {
-                    replicates,
-                    tolerance,
-                    budget,
-                } => {
-                    if let Some((out, cal)) = &calibrated {
-                        ctx.verify_calibrated(
-                            out,
-                            cal,
-                            &objectives,
-                            *replicates as usize,
-                            *tolerance,
-                        )
-                    } else {
-                        match &optimum {
-                            None => Err("the optimisation found no solution to verify".to_string()),
-                            Some((factors, natural, predicted)) => {
-                                let v = ctx.verify_optimum(
-                                    &objectives,
-                                    factors,
-                                    natural,
-                                    predicted,
-                                    surface.as_ref(),
-                                    *replicates as usize,
-                                    *tolerance,
-                                    alpha_default.unwrap_or(0.05),
-                                )?;
-                                // A failed verification hands over to a calibration that
-                                // starts from every run so far, within its budget.
-                                if let (
-                                    StageResult::Verify {
-                                        passed: Some(false),
-                                        ..
-                                    },
-                                    Some((f, r, sruns, fits)),
-                                    true,
-                                ) = (&v.0, &surface, *budget > 0)
-                                {
-                                    let mut prior = surface_prior(sruns, fits);
-                                    let coded = crate::doe::to_coded(natural, r);
-                                    for row in &v.1 {
-                                        prior.push((coded.clone(), row.clone()));
-                                    }
-                                    let o = calibrate::Options {
-                                        budget: *budget as usize,
-                                        replicates: *replicates as usize,
-                                        tolerance: Some(*tolerance),
-                                        seed: spec.study.seed,
-                                        prior,
-                                        ..calibrate::Options::default()
-                                    };
-                                    let (out, _) =
-                                        ctx.calibrate("follow-up", &objectives, f, r, &o, true)?;
-                                    extra.push(StageResult::Calibrate(Box::new(out)));
-                                }
-                                Ok(v.0)
-                            }
-                        }
-                    }
-                }
-            }
-        };
-        let outcome = one_stage();
-        match outcome {
-            Ok(r) => {
+        let kind = StageKind::of(stage);
+        match walk.stage(&mut ctx, stage) {
+            Ok(mut results) => {
                 (ctx.progress)(Event::StageFinished {
-                    stage: stage_name(stage).into(),
+                    stage: kind.name().into(),
                 });
-                stages.push(r);
-                stages.append(&mut extra);
+                stages.append(&mut results);
             }
             Err(e) => {
-                stopped = Some(format!("{}: {e}", stage_name(stage)));
+                stopped = Some(format!("{}: {e}", kind.name()));
                 break;
             }
         }
@@ -725,17 +339,6 @@ pub fn run_on(
         stopped,
         verdict,
     })
-}
-
-pub fn stage_name(s: &Stage) -> &'static str {
-    match s {
-        Stage::Screen { .. } => "screen",
-        Stage::Climb { .. } => "climb",
-        Stage::Surface { .. } => "surface",
-        Stage::Optimise { .. } => "optimise",
-        Stage::Calibrate { .. } => "calibrate",
-        Stage::Verify { .. } => "verify",
-    }
 }
 
 fn named(names: &[String], values: &[f64]) -> IndexMap<String, f64> {
@@ -774,10 +377,11 @@ impl Ctx<'_> {
     /// never sees a missing or non-finite value.
     fn evaluate(
         &mut self,
-        stage: &str,
+        kind: StageKind,
         points: &[Point],
         objectives: &[Objective],
     ) -> Result<Vec<Vec<f64>>, String> {
+        let stage = kind.name();
         let mut jobs: Vec<Job> = Vec::new();
         // For each point, the index of its job for each objective.
         let mut index: Vec<Vec<usize>> = Vec::new();
@@ -1169,7 +773,7 @@ impl Ctx<'_> {
     /// under `stage`.
     fn calibrate(
         &mut self,
-        stage: &str,
+        kind: StageKind,
         objectives: &[Objective],
         factors: &[String],
         ranges: &[Range],
@@ -1190,7 +794,7 @@ impl Ctx<'_> {
                     natural: crate::doe::to_natural(&p.coded, ranges),
                 })
                 .collect();
-            self.evaluate(stage, &points, objectives)
+            self.evaluate(kind, &points, objectives)
         };
         let cal = calibrate::calibrate(&problem, &mut eval, o)?;
         let nat = |c: &[f64]| named(factors, &crate::doe::to_natural(c, ranges));
@@ -1307,7 +911,7 @@ impl Ctx<'_> {
                     coded: out.coded.clone(),
                     natural: out.point.values().copied().collect(),
                 };
-                let ys = self.evaluate("verify", &vec![point; replicates], objectives)?;
+                let ys = self.evaluate(StageKind::Verify, &vec![point; replicates], objectives)?;
                 (ys.iter().map(|r| r[0]).collect(), cal.noise_sd[0], false)
             }
         };
@@ -1339,31 +943,33 @@ impl Ctx<'_> {
 
     /// The classic chain's verification at the optimisation's optimum; also returns the
     /// runs (one value per objective each).
-    #[allow(clippy::too_many_arguments)]
     fn verify_optimum(
         &mut self,
         objectives: &[Objective],
-        factors: &[String],
-        natural: &[f64],
-        predicted: &[f64],
-        surface: Option<&SurfaceState>,
+        optimum: &Optimum,
+        surface: Option<&SurfaceFits>,
         replicates: usize,
         tolerance: f64,
         alpha: f64,
     ) -> Result<(StageResult, Vec<Vec<f64>>), String> {
+        let Optimum {
+            factors,
+            natural,
+            predicted,
+        } = optimum;
         let point = Point {
             factors: factors.to_vec(),
             coded: Vec::new(),
             natural: natural.to_vec(),
         };
-        let ys = self.evaluate("verify", &vec![point; replicates], objectives)?;
+        let ys = self.evaluate(StageKind::Verify, &vec![point; replicates], objectives)?;
         let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
         // The primary objective's reduced fit, at the verified setting.
         let level = 1.0 - alpha;
-        let fit = surface.and_then(|(_, _, _, fits)| fits.first());
-        let interval = surface.and_then(|(_, ranges, _, fits)| {
-            let coded = crate::doe::to_coded(natural, ranges);
-            stats::prediction_interval(fits.first()?, &coded, y.len(), level)
+        let fit = surface.and_then(|s| s.fits.first());
+        let interval = surface.and_then(|s| {
+            let coded = crate::doe::to_coded(natural, &s.ranges);
+            stats::prediction_interval(s.fits.first()?, &coded, y.len(), level)
         });
         // The run-to-run sd: the fit's √MSE (its residual df), else the runs' own.
         let noise = fit
