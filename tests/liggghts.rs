@@ -206,7 +206,10 @@ fn liggghts_installed() -> bool {
 /// The issue's acceptance test: the same small pour (2005 beads of 2 mm, Hertz–Mindlin,
 /// friction 0.5, CDT rolling friction 0.15, through a funnel onto a 44 mm plate) on both
 /// engines; the mean repose angle over the same six seeds agrees within 2 degrees.
+/// Twelve small pours (921 s once on a loaded two-core machine, issue 18): a slow case,
+/// run by `.ci/run`'s slow step (`cargo test --release --test liggghts -- --ignored`).
 #[test]
+#[ignore = "slow end-to-end (12 pours): .ci/run runs it with --ignored"]
 fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
     if !liggghts_installed() {
         // Straight to stderr, past the test harness's capture: the skip must be seen.
