@@ -195,3 +195,144 @@ fn an_executor_sees_only_what_the_store_lacks_and_the_report_does_not_depend_on_
         "the executor does not show in the report"
     );
 }
+
+/// Issue 18: a run's hash is computed from its lowered scene, so a change to any field of
+/// the scene changes it. Checked field by field on the scene's identity text (every
+/// field of every part of the pour's scene, each nudged by one part in 10⁹ or flipped),
+/// and end to end on spec edits the request does not carry (a material, a particle size,
+/// a fixed interaction coefficient, the contact model, a body's size, a feed).
+#[test]
+fn a_change_to_any_scene_field_changes_the_run_hash() {
+    use calib::dem::{self, Scene};
+    use calib::run::{self, builtin, store};
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/pour_small.calib"),
+    )
+    .expect("example");
+    let spec_of = |t: &str| {
+        let (spec, d) = check(t, &NoFiles);
+        spec.unwrap_or_else(|| panic!("{d:?}"))
+    };
+    let spec = spec_of(&text);
+    let req = run::request(&spec, "pour", &[], &[], 1, "full").expect("request");
+    let scene = builtin::identity_scene(&spec, &req).expect("lowered");
+    let base = store::scene_identity(&scene);
+    type Edit = fn(&mut Scene);
+    let edits: Vec<(&str, Edit)> = vec![
+        ("gravity", |s| s.gravity[2] *= 1.0 + 1e-9),
+        ("material name", |s| s.materials[0].name.push('x')),
+        ("density", |s| s.materials[0].density *= 1.0 + 1e-9),
+        ("poisson", |s| s.materials[1].poisson *= 1.0 + 1e-9),
+        ("shear modulus", |s| {
+            s.materials[0].shear_modulus *= 1.0 + 1e-9
+        }),
+        ("interaction pair", |s| s.interactions[1].b = 0),
+        ("restitution", |s| {
+            s.interactions[0].restitution *= 1.0 + 1e-9
+        }),
+        ("static friction", |s| {
+            s.interactions[1].static_friction *= 1.0 + 1e-9
+        }),
+        ("rolling friction", |s| {
+            s.interactions[0].rolling_friction *= 1.0 + 1e-9
+        }),
+        ("surface energy", |s| {
+            s.interactions[0].surface_energy = 1e-9
+        }),
+        ("rolling model", |s| s.contact.rolling = dem::Rolling::Epsd),
+        ("jkr", |s| s.contact.jkr = !s.contact.jkr),
+        ("template name", |s| s.templates[0].name.push('x')),
+        ("template material", |s| s.templates[0].material = 1),
+        ("template shape", |s| {
+            s.templates[0].shape = dem::Shape::Sphere {
+                radius: 1e-3 * (1.0 + 1e-9),
+            }
+        }),
+        ("wall name", |s| s.walls[0].name.push('x')),
+        ("wall position", |s| s.walls[1].position[2] += 1e-9),
+        ("wall material", |s| s.walls[2].material = 0),
+        ("wall motion", |s| {
+            s.walls[1].motion = Some(calib::dem::geometry::Motion {
+                velocity: [0.0, 0.0, 1e-9].into(),
+                angular_velocity: [0.0; 3].into(),
+                pivot: [0.0; 3].into(),
+                start: 0.0,
+                end: 1.0,
+            })
+        }),
+        ("wall surface", |s| {
+            s.walls[1].surface = std::sync::Arc::new(calib::dem::geometry::Plane)
+        }),
+        ("factory region", |s| match &mut s.factories[0].region {
+            dem::Region::Cylinder { radius, .. } => *radius *= 1.0 + 1e-9,
+            dem::Region::Box { min, .. } => min[0] += 1e-9,
+        }),
+        ("feed mass", |s| s.factories[0].items[0].mass *= 1.0 + 1e-9),
+        ("feed rate", |s| s.factories[0].items[0].rate = None),
+        ("feed classes", |s| {
+            s.factories[0].items[0].classes.push((0, 1.0))
+        }),
+        ("factory velocity", |s| s.factories[0].velocity[2] = -1e-9),
+        ("factory orientation", |s| {
+            s.factories[0].random_orientation ^= true
+        }),
+        ("factory start", |s| s.factories[0].start = 1e-9),
+        ("factory seed", |s| s.factories[0].seed += 1),
+        ("factory attempts", |s| s.factories[0].max_attempts += 1),
+        ("time step", |s| {
+            s.run.timestep = dem::Timestep::Absolute(1e-6)
+        }),
+        ("end time", |s| s.run.end_time *= 1.0 + 1e-9),
+        ("settle", |s| s.run.settle = None),
+        ("grid", |s| s.run.cell_size_radii *= 1.0 + 1e-9),
+        ("skin", |s| s.run.skin_radii *= 1.0 + 1e-9),
+        ("overlap", |s| s.run.max_overlap_fraction *= 1.0 + 1e-9),
+        ("speed", |s| s.run.max_speed *= 1.0 + 1e-9),
+        ("blocks", |s| s.run.block_spheres += 1),
+        ("particles", |s| {
+            s.particles.push(dem::PlacedParticle {
+                template: 0,
+                position: [0.0; 3],
+                orientation: Default::default(),
+                velocity: [0.0; 3],
+                angular_velocity: [0.0; 3],
+            })
+        }),
+    ];
+    for (what, edit) in &edits {
+        let mut s = scene.clone();
+        edit(&mut s);
+        assert_ne!(
+            store::scene_identity(&s),
+            base,
+            "{what} left the identity unchanged"
+        );
+    }
+    // End to end: spec edits that reach the run only through its scene.
+    let hash = store::run_hash(&spec, &req, "");
+    assert_eq!(
+        hash,
+        store::run_hash(&spec_of(&text), &req, ""),
+        "a hash is reproducible"
+    );
+    for (from, to) in [
+        ("density 2500 kg/m3", "density 2501 kg/m3"),
+        ("poisson 0.3 ", "poisson 0.31 "),
+        ("diameter 2 mm", "diameter 2.001 mm"),
+        ("static_friction 0.5", "static_friction 0.51"),
+        (
+            "restitution 0.5  static_friction mu",
+            "restitution 0.6  static_friction mu",
+        ),
+        ("+ rolling(constant_torque)", "+ rolling(epsd)"),
+        ("diameter 44 mm", "diameter 45 mm"),
+        ("mass 21 g", "mass 22 g"),
+        ("max 2 s", "max 3 s"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let edited = spec_of(&text.replacen(from, to, 1));
+        let r = run::request(&edited, "pour", &[], &[], 1, "full").expect("request");
+        assert_eq!(r, req, "`{to}` leaves the request as it was");
+        assert_ne!(store::run_hash(&edited, &r, ""), hash, "`{from}` → `{to}`");
+    }
+}

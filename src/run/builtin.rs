@@ -5,7 +5,7 @@
 mod lower;
 mod responses;
 
-pub use lower::scene;
+pub use lower::{identity_scene, scene};
 pub use responses::{ended_at, repose_settings, responses, Responses};
 
 use super::{RequestError, RunRequest};

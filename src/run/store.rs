@@ -1,11 +1,11 @@
 //! The content-addressed result store. A run's identity is the SHA-256 of a canonical
-//! encoding of everything its result depends on (the test as specified, the materials,
-//! particles, contact model and interactions at its parameter point, the fidelity, the
-//! request, the engine version); its record lives at `<root>/runs/<hash>.json`, written
-//! through a temporary file and a rename so a kill never leaves half a record.
+//! encoding of everything its result depends on (the scene its request lowers to, the
+//! test as specified with its responses and backend, the fidelity, the request, the
+//! engine version); its record lives at `<root>/runs/<hash>.json`, written through a
+//! temporary file and a rename so a kill never leaves half a record.
 
 use super::RunRequest;
-use crate::check::{Spec, Val};
+use crate::check::Spec;
 pub use crate::dem::end::Ended;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -342,60 +342,48 @@ impl Store for MemoryStore {
     }
 }
 
+/// What a run's identity is computed from. Bumped when that changes, so no stored run is
+/// mistaken for one named the new way (2: the lowered scene replaced the hand-picked
+/// materials, particles, contact model and interactions).
+pub const IDENTITY_VERSION: u32 = 2;
+
 #[derive(Serialize)]
 struct Identity<'a> {
+    identity: u32,
     engine: &'a str,
-    test: &'a crate::check::Test,
-    materials: Vec<(&'a str, [f64; 3], Option<f64>)>,
-    particles: &'a indexmap::IndexMap<String, crate::check::ParticleType>,
-    contact: &'a crate::check::Contact,
-    interactions: Vec<(&'a str, &'a str, [f64; 4])>,
+    /// The test as specified: bodies, factories, run control, responses, end criteria
+    /// and backend (with its tables or command).
+    test: Option<&'a crate::check::Test>,
     fidelity: Option<&'a crate::check::Fidelity>,
     request: RunRequestRecord,
+    /// The lowered scene ([`crate::run::builtin::identity_scene`]), every field of it, or
+    /// why the request cannot be lowered.
+    scene: String,
     /// For recorded backends: which table and which of the matching rows.
     extra: &'a str,
+}
+
+/// The canonical text of a lowered scene: its `Debug` form, every field, in order, floats
+/// in shortest round-trip form (the same on every machine). What the run computes from is
+/// what names it: no field of the scene can be left out of the hash.
+pub fn scene_identity(scene: &crate::dem::Scene) -> String {
+    format!("{scene:?}")
 }
 
 /// The identity hash of a request (hex SHA-256). `extra` distinguishes runs whose result
 /// depends on more than the request (a recorded table's stage and row).
 pub fn run_hash(spec: &Spec, req: &RunRequest, extra: &str) -> String {
-    // An unresolvable value is hashed as NaN (`null`), as before; the run itself then
-    // fails to lower, naming what the request lacks.
-    let r = |v: &Val| super::resolve(v, req).unwrap_or(f64::NAN);
+    let scene = match super::builtin::identity_scene(spec, req) {
+        Ok(scene) => scene_identity(&scene),
+        Err(e) => format!("not lowered: {e}"),
+    };
     let id = Identity {
+        identity: IDENTITY_VERSION,
         engine: ENGINE_VERSION,
-        test: &spec.tests[&req.test],
-        materials: spec
-            .materials
-            .iter()
-            .map(|(n, m)| {
-                (
-                    n.as_str(),
-                    [r(&m.density), r(&m.poisson), r(&m.shear_modulus)],
-                    m.youngs_modulus.as_ref().map(r),
-                )
-            })
-            .collect(),
-        particles: &spec.particles,
-        contact: &spec.contact,
-        interactions: spec
-            .interactions
-            .iter()
-            .map(|i| {
-                (
-                    i.a.as_str(),
-                    i.b.as_str(),
-                    [
-                        r(&i.restitution),
-                        r(&i.static_friction),
-                        r(&i.rolling_friction),
-                        r(&i.surface_energy),
-                    ],
-                )
-            })
-            .collect(),
+        test: spec.tests.get(&req.test),
         fidelity: spec.fidelities.get(&req.fidelity),
         request: req.into(),
+        scene,
         extra,
     };
     // serde_json writes floats in shortest round-trip form: the encoding is canonical.

@@ -7,7 +7,7 @@ use super::Meshes;
 use super::RunError;
 use crate::check::{self, BodyShape, Caps, Region as SpecRegion, Response, Spec};
 use crate::dem::end::{self, End};
-use crate::dem::geometry::{BoxWall, Cone, Cylinder, Mesh, Motion, Plane, Surface};
+use crate::dem::geometry::{BoxWall, Cone, Cylinder, Mesh, Motion, Plane, Surface, WallContact};
 use crate::dem::response::{self, Region};
 use crate::dem::snapshot::Snapshot;
 use crate::dem::{self, Scene};
@@ -17,6 +17,34 @@ use std::sync::Arc;
 
 /// Lower a request into a scene.
 pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, RunError> {
+    lower(spec, req, Some(meshes))
+}
+
+/// The scene of a request as its identity sees it ([`crate::run::store::run_hash`]): the
+/// very lowering of [`scene`], except that a mesh body is its file and scale (the bytes
+/// are read by the command line, after the run is named).
+pub fn identity_scene(spec: &Spec, req: &RunRequest) -> Result<Scene, RunError> {
+    lower(spec, req, None)
+}
+
+/// A mesh body in an identity scene: the file it is read from and its scale. Never
+/// simulated: it has no contacts and no extent.
+#[derive(Debug)]
+struct MeshFile {
+    #[allow(dead_code)] // read through Debug, by the identity
+    path: String,
+    #[allow(dead_code)]
+    scale: f64,
+}
+
+impl Surface for MeshFile {
+    fn contacts(&self, _: &Vector3<f64>, _: f64, _: f64, _: &mut Vec<WallContact>) {}
+    fn bounds(&self) -> (Vector3<f64>, Vector3<f64>) {
+        (Vector3::zeros(), Vector3::zeros())
+    }
+}
+
+fn lower(spec: &Spec, req: &RunRequest, meshes: Option<&Meshes>) -> Result<Scene, RunError> {
     let test = spec
         .tests
         .get(&req.test)
@@ -120,15 +148,21 @@ pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, Ru
                 bottom,
                 height,
             } => Arc::new(Cone::funnel(r(top)?, r(bottom)?, r(height)?).map_err(geom(name))?),
-            BodyShape::Mesh { path, scale } => {
-                let bytes = meshes.get(path).ok_or_else(|| {
-                    RunError::Lower(format!("body `{name}`: mesh `{path}` was not loaded"))
-                })?;
-                Arc::new(
-                    Mesh::from_stl(bytes, *scale)
-                        .map_err(|e| RunError::Lower(format!("body `{name}`: {e}")))?,
-                )
-            }
+            BodyShape::Mesh { path, scale } => match meshes {
+                None => Arc::new(MeshFile {
+                    path: path.clone(),
+                    scale: *scale,
+                }),
+                Some(meshes) => {
+                    let bytes = meshes.get(path).ok_or_else(|| {
+                        RunError::Lower(format!("body `{name}`: mesh `{path}` was not loaded"))
+                    })?;
+                    Arc::new(
+                        Mesh::from_stl(bytes, *scale)
+                            .map_err(|e| RunError::Lower(format!("body `{name}`: {e}")))?,
+                    )
+                }
+            },
         };
         walls.push(dem::WallSpec {
             name: name.clone(),
