@@ -56,6 +56,29 @@ pub struct CampaignArgs {
     pub store: Option<std::path::PathBuf>,
 }
 
+impl CampaignArgs {
+    /// The fidelity preset asked for (default: the study's); an unknown one is reported
+    /// with the spec's presets (exit code 1).
+    pub fn fidelity_of(&self, spec: &crate::check::Spec) -> Result<String, ExitCode> {
+        let fidelity = self
+            .fidelity
+            .clone()
+            .unwrap_or_else(|| spec.study.fidelity.clone());
+        if spec.fidelities.contains_key(&fidelity) {
+            return Ok(fidelity);
+        }
+        eprintln!(
+            "error: unknown fidelity `{fidelity}`; presets: {}",
+            spec.fidelities
+                .keys()
+                .cloned()
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        Err(ExitCode::from(1))
+    }
+}
+
 /// `--backend liggghts [--processes N]`, shared by `calib sim` and `calib run`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct BackendArgs {

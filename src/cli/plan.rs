@@ -204,15 +204,10 @@ pub fn run(args: &Args) -> ExitCode {
         Ok(s) => s,
         Err(c) => return c,
     };
-    let fidelity = args
-        .campaign
-        .fidelity
-        .clone()
-        .unwrap_or_else(|| spec.study.fidelity.clone());
-    if !spec.fidelities.contains_key(&fidelity) {
-        eprintln!("error: unknown fidelity `{fidelity}`");
-        return ExitCode::from(1);
-    }
+    let fidelity = match args.campaign.fidelity_of(&spec) {
+        Ok(f) => f,
+        Err(c) => return c,
+    };
     let s = plan::summary(&spec, &fidelity);
     let jobs = args
         .campaign

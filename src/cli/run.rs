@@ -124,22 +124,10 @@ pub fn run(args: &Args) -> ExitCode {
         Ok(m) => m,
         Err(c) => return c,
     };
-    let fidelity = args
-        .campaign
-        .fidelity
-        .clone()
-        .unwrap_or_else(|| spec.study.fidelity.clone());
-    if !spec.fidelities.contains_key(&fidelity) {
-        eprintln!(
-            "error: unknown fidelity `{fidelity}`; presets: {}",
-            spec.fidelities
-                .keys()
-                .cloned()
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        return ExitCode::from(1);
-    }
+    let fidelity = match args.campaign.fidelity_of(&spec) {
+        Ok(f) => f,
+        Err(c) => return c,
+    };
     let dir = DiskFiles::beside(&args.campaign.file).root;
     let stem = args
         .campaign
