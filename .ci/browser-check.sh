@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Opens report.html of the replayed study (specs/sugarcane_replay.calib, recorded backend:
-# seconds) and of a small campaign with a verification (.ci/browser-small.calib, an awk
-# "simulator") in headless Chromium; fails on a console message, a missing image, a figure
+# seconds), of a small campaign with a verification (.ci/browser-small.calib, an awk
+# "simulator") and of the quickstart (specs/quickstart.calib, built-in engine: minutes, with
+# its piles) in headless Chromium; fails on a console message, a missing image, a figure
 # without its plot, or a layout wider than the page; keeps a screenshot of each page.
 #
 # Chromium comes from the distribution's packages (apt-get install chromium), as LIGGGHTS
@@ -41,7 +42,7 @@ trap 'rm -rf "$work"' EXIT
 mkdir -p "$shots"
 flags=(--headless --no-sandbox --disable-gpu --hide-scrollbars --allow-file-access-from-files)
 fail=0
-for case in replay:specs/sugarcane_replay.calib small:.ci/browser-small.calib; do
+for case in replay:specs/sugarcane_replay.calib small:.ci/browser-small.calib quickstart:specs/quickstart.calib; do
   name="${case%%:*}"
   spec="${case#*:}"
   out="$work/$name"

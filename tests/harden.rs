@@ -305,13 +305,11 @@ fn a_tampered_record_is_detected_and_recomputed() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Two campaigns at once on one store: the second refuses with a message, and no run is
-/// computed twice.
-#[test]
-fn a_second_campaign_on_a_store_in_use_refuses() {
-    let dir = tmpdir("lock");
-    let spec = external_spec(&dir, "0.1");
-    let mut first = Command::new(bin())
+/// A campaign of slow runs (0.1 s each, one at a time) on `dir`'s store, once its first
+/// run has begun: the spec and the process.
+fn campaign_under_way(dir: &Path) -> (PathBuf, std::process::Child) {
+    let spec = external_spec(dir, "0.1");
+    let first = Command::new(bin())
         .arg("run")
         .arg(&spec)
         .args(["--jobs", "1", "-q", "--out"])
@@ -319,9 +317,18 @@ fn a_second_campaign_on_a_store_in_use_refuses() {
         .spawn()
         .expect("first");
     let start = Instant::now();
-    while calls(&dir) < 1 && start.elapsed() < Duration::from_secs(30) {
+    while calls(dir) < 1 && start.elapsed() < Duration::from_secs(30) {
         std::thread::sleep(Duration::from_millis(20));
     }
+    (spec, first)
+}
+
+/// Two campaigns at once on one store: the second refuses with a message, and no run is
+/// computed twice.
+#[test]
+fn a_second_campaign_on_a_store_in_use_refuses() {
+    let dir = tmpdir("lock");
+    let (spec, mut first) = campaign_under_way(&dir);
     let second = run_spec(&spec, &dir.join("out2"));
     let err = String::from_utf8_lossy(&second.stderr);
     assert_eq!(second.status.code(), Some(2), "{err}");
@@ -333,6 +340,109 @@ fn a_second_campaign_on_a_store_in_use_refuses() {
     assert_eq!(calls(&dir), 15, "each run computed once");
     // The lock of a finished (or killed) campaign does not block the next one.
     assert!(run_spec(&spec, &dir.join("out3")).status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `calib compare` takes the store's lock as `calib run` does: while a campaign runs on the
+/// store, it refuses with the same message (exit 2) and computes nothing.
+#[test]
+fn compare_refuses_a_store_in_use() {
+    let dir = tmpdir("compare-lock");
+    let (spec, mut first) = campaign_under_way(&dir);
+    let cmp = Command::new(bin())
+        .arg("compare")
+        .arg(&spec)
+        .args([
+            "--set", "a=0.5", "--set", "b=0.5", "--set", "c=0.5", "--out",
+        ])
+        .arg(dir.join("cmp"))
+        .output()
+        .expect("compare");
+    let err = String::from_utf8_lossy(&cmp.stderr);
+    assert_eq!(cmp.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("another campaign is running on the store"),
+        "{err}"
+    );
+    assert!(first.wait().expect("first").success());
+    assert_eq!(calls(&dir), 15, "compare computed nothing");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `calib ARGS` with the store at `store` unwritable: as this user after `chmod a-w`, or,
+/// for root (whom permission bits do not stop), as `nobody` through setpriv(1).
+fn as_reader(store: &Path, args: &[&std::ffi::OsStr]) -> std::process::Output {
+    let root = Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+    if root {
+        Command::new("setpriv")
+            .args(["--reuid=65534", "--regid=65534", "--clear-groups", bin()])
+            .args(args)
+            .output()
+            .expect("setpriv (util-linux) drops root for this test")
+    } else {
+        use std::os::unix::fs::PermissionsExt;
+        for d in [store.join("runs"), store.to_path_buf()] {
+            std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o555)).expect("chmod");
+        }
+        let out = Command::new(bin()).args(args).output().expect("calib");
+        for d in [store.to_path_buf(), store.join("runs")] {
+            std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+        }
+        out
+    }
+}
+
+/// A read-only store (#16.9): a campaign it holds every run of runs from it with a note
+/// and writes the same report; one it lacks a run of stops with the reason, no panic.
+#[test]
+fn a_read_only_store_serves_what_it_holds() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tmpdir("read-only");
+    let spec = external_spec(&dir, "0");
+    assert!(run_spec(&spec, &dir.join("out1")).status.success());
+    // The out folders must take files whoever writes them.
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).expect("chmod");
+    let store = dir.join(".calib");
+    let args = |out: &str| -> Vec<std::ffi::OsString> {
+        vec![
+            "run".into(),
+            spec.clone().into(),
+            "-q".into(),
+            "--out".into(),
+            dir.join(out).into(),
+        ]
+    };
+    let a = args("out2");
+    let refs: Vec<&std::ffi::OsStr> = a.iter().map(|s| s.as_os_str()).collect();
+    let o = as_reader(&store, &refs);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("the store cannot be written"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("out1/report.json")).expect("r1"),
+        std::fs::read_to_string(dir.join("out2/report.json")).expect("r2")
+    );
+    // A run it lacks: computed, then it cannot be kept: the campaign stops and says why.
+    let victim = std::fs::read_dir(store.join("runs"))
+        .expect("runs")
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "json"))
+        .expect("a record");
+    std::fs::remove_file(&victim).expect("remove a record");
+    let a = args("out3");
+    let refs: Vec<&std::ffi::OsStr> = a.iter().map(|s| s.as_os_str()).collect();
+    let o = as_reader(&store, &refs);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cannot write") && err.contains("STOPPED EARLY"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

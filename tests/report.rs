@@ -622,3 +622,130 @@ fn pile_view_of_a_cone() {
     let circles = svg.matches("<circle").count();
     assert!(circles > a.profile.len() + 1 && circles < snap.spheres.len() + a.profile.len() + 2);
 }
+
+/// A one-factor calibration of a small heap (about 300 beads of 2 mm on a 30 mm plate,
+/// 1 s simulated) with a verification of 2 runs, on the built-in engine.
+fn heap_campaign(dir: &Path) -> PathBuf {
+    let spec = r#"study "small heap" { seed 1 }
+material glass { density 2500 kg/m3  poisson 0.25  shear_modulus 1 MPa }
+particle bead { material glass  shape sphere(diameter 2 mm) }
+contact hertz_mindlin + rolling(constant_torque)
+parameter mu "friction" in 0.4 .. 0.8
+interaction glass ~ glass { restitution 0.3  static_friction mu  rolling_friction 0.2 }
+test heap {
+  body plate cylinder(diameter 30 mm, height 2 mm) { material glass }
+  body table plane() { material glass  at (0, 0, -30) mm }
+  factory fill {
+    region box(min (-2, -2, 8) mm, max (2, 2, 20) mm)
+    feed bead(mass 5 g, rate 20 g/s)
+  }
+  run { timestep 20 %  end settled(max 1 s) }
+  response angle = repose_angle(on plate)
+}
+measure heap.angle = 38 deg ± 3 deg (n 5)
+design {
+  calibrate bayesian(budget 5, initial 3)
+  verify    replicates(2, tolerance 20 %)
+}
+"#;
+    let path = dir.join("heap.calib");
+    std::fs::write(&path, spec).expect("write spec");
+    path
+}
+
+/// `calib run` (not quiet): its stderr.
+fn run_loud(spec: &Path, out: &Path, store: &Path) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_calib"))
+        .arg("run")
+        .arg(spec)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store)
+        .args(["--jobs", "2"])
+        .output()
+        .expect("calib run");
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "{err}");
+    err
+}
+
+/// The piles of a calibration (#17.2): plots/pile_<stage>_<n>.svg for the start design's
+/// centre run and each verification run, in report.md and report.html under "Piles";
+/// drawn by running each again once (its angle bit for bit the stored one), then kept in
+/// the store and drawn from there (no run, the same SVG); a kept view that no longer
+/// matches its run's record is not trusted: the run is run again.
+#[test]
+fn the_piles_of_a_calibration_are_drawn_and_kept() {
+    let dir = tmpdir("piles");
+    let spec = heap_campaign(&dir);
+    let store = dir.join("store");
+    let err = run_loud(&spec, &dir.join("out1"), &store);
+    let again = err.matches("again to draw its pile").count();
+    assert!(again >= 2, "{err}");
+    assert!(!err.contains("plot not drawn"), "{err}");
+    let out = dir.join("out1");
+    let piles: Vec<String> = std::fs::read_dir(out.join("plots"))
+        .expect("plots")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with("pile_calibrate_"))
+        .collect();
+    assert_eq!(piles.len(), again, "{piles:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&read(&out.join("report.json"))).expect("json");
+    let cal = &report["stages"][0];
+    let verified = cal["verifications"]
+        .as_array()
+        .and_then(|v| v.last())
+        .expect("a verification");
+    let n_verify = verified["targets"][0]["runs"]
+        .as_array()
+        .expect("runs")
+        .len();
+    assert_eq!(
+        piles.len(),
+        1 + n_verify,
+        "the centre run and each verification run"
+    );
+    let md = read(&out.join("report.md"));
+    let html = read(&out.join("report.html"));
+    assert!(md.contains("## Piles") && html.contains(">Piles</h2>"));
+    check_plots_and_labels(&out);
+    for p in &piles {
+        let svg = read(&out.join("plots").join(p));
+        check_svg(p, &svg);
+        assert!(svg.contains("angle of repose"), "{p}");
+    }
+    let kept: Vec<PathBuf> = std::fs::read_dir(store.join("piles"))
+        .expect("piles kept in the store")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(kept.len(), piles.len());
+    // From the store: nothing run, the same pictures.
+    let err = run_loud(&spec, &dir.join("out2"), &store);
+    assert!(!err.contains("again to draw its pile"), "{err}");
+    for p in &piles {
+        assert_eq!(
+            read(&out.join("plots").join(p)),
+            read(&dir.join("out2/plots").join(p)),
+            "{p}"
+        );
+    }
+    // A kept view whose angle is not its record's: run again, and the same picture.
+    let mut v: serde_json::Value = serde_json::from_str(&read(&kept[0])).expect("kept json");
+    let a = v["views"][0][1]["angle"].as_f64().expect("angle");
+    v["views"][0][1]["angle"] = serde_json::json!(a * 1.01);
+    std::fs::write(&kept[0], v.to_string()).expect("tamper");
+    let err = run_loud(&spec, &dir.join("out3"), &store);
+    assert_eq!(err.matches("again to draw its pile").count(), 1, "{err}");
+    for p in &piles {
+        assert_eq!(
+            read(&out.join("plots").join(p)),
+            read(&dir.join("out3/plots").join(p)),
+            "{p}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

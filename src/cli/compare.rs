@@ -3,7 +3,7 @@
 //! history).
 
 use super::check::DiskFiles;
-use super::run::{git_commit, load, load_meshes};
+use super::run::{git_commit, hold_store, load, load_meshes};
 use super::sim::{assignment, display, write_atomic};
 use super::Format;
 use crate::check::Spec;
@@ -79,6 +79,8 @@ pub struct Setup {
     pub jobs: usize,
     pub out: PathBuf,
     pub dir: PathBuf,
+    /// The store's lock, held while runs may be computed (as `calib run` does).
+    pub lock: Option<crate::run::store::StoreLock>,
 }
 
 pub fn err_exit(msg: impl std::fmt::Display, code: u8) -> ExitCode {
@@ -164,10 +166,11 @@ pub fn setup(c: &Common) -> Result<Setup, ExitCode> {
         .file
         .file_stem()
         .map_or("spec".to_string(), |s| s.to_string_lossy().to_string());
+    let root = c.store.clone().unwrap_or_else(|| dir.join(".calib"));
+    let lock = hold_store(&root)?;
     Ok(Setup {
-        store: DirStore {
-            root: c.store.clone().unwrap_or_else(|| dir.join(".calib")),
-        },
+        store: DirStore { root },
+        lock,
         out: c
             .out
             .clone()

@@ -14,6 +14,7 @@ pub mod history;
 pub mod lsp;
 pub mod plan;
 pub mod progress;
+pub mod report_piles;
 pub mod run;
 pub mod sim;
 pub mod worker;

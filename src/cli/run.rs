@@ -9,7 +9,7 @@ use crate::report::{self, Provenance};
 use crate::run::campaign::{self, Options};
 use crate::run::execute::{Executor, LocalPool};
 use crate::run::slurm::Slurm;
-use crate::run::store::{DirStore, NoLock, ENGINE_VERSION};
+use crate::run::store::{DirStore, NoLock, StoreLock, ENGINE_VERSION};
 use sha2::{Digest, Sha256};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -86,6 +86,28 @@ pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCo
 }
 
 /// The STL files of the spec's mesh bodies.
+/// The store's lock for a command that computes runs (`run`, `compare`, `diagnose`): one
+/// at a time on a store. A read-only store takes no lock and still serves what it holds
+/// (a note says so); a store in use is an error (exit 2).
+pub fn hold_store(root: &Path) -> Result<Option<StoreLock>, ExitCode> {
+    match crate::run::store::lock_store(root) {
+        Ok(l) => Ok(Some(l)),
+        Err(NoLock::Held(holder)) => {
+            eprintln!(
+                "error: another campaign is running on the store {} ({holder}): wait for it to end, or give this one another --store",
+                root.display()
+            );
+            Err(ExitCode::from(2))
+        }
+        Err(NoLock::ReadOnly(why)) => {
+            eprintln!(
+                "note: the store cannot be written ({why}): runs it holds are read from it, a run it lacks cannot be kept"
+            );
+            Ok(None)
+        }
+    }
+}
+
 pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Meshes, ExitCode> {
     let mut meshes = crate::run::builtin::Meshes::new();
     for t in spec.tests.values() {
@@ -201,22 +223,9 @@ pub fn run(args: &Args) -> ExitCode {
     let store = DirStore {
         root: args.store.clone().unwrap_or_else(|| dir.join(".calib")),
     };
-    // One campaign at a time on a store; a read-only store still serves what it holds.
-    let _lock = match crate::run::store::lock_store(&store.root) {
-        Ok(l) => Some(l),
-        Err(NoLock::Held(holder)) => {
-            eprintln!(
-                "error: another campaign is running on the store {} ({holder}): wait for it to end, or give this one another --store",
-                store.root.display()
-            );
-            return ExitCode::from(2);
-        }
-        Err(NoLock::ReadOnly(why)) => {
-            eprintln!(
-                "note: the store cannot be written ({why}): runs it holds are read from it, a run it lacks cannot be kept"
-            );
-            None
-        }
+    let _lock = match hold_store(&store.root) {
+        Ok(l) => l,
+        Err(code) => return code,
     };
     // The reports' folder must take files before any simulation is run.
     if let Err(e) = writable(&out) {
@@ -301,7 +310,13 @@ pub fn run(args: &Args) -> ExitCode {
         }
     };
     let info = report::factor_info(&spec);
-    let (plots, skipped) = report::plots(&campaign, &info);
+    let (mut plots, mut skipped) = report::plots(&campaign, &info);
+    let (piles, not_drawn) =
+        super::report_piles::piles(&spec, &campaign, &store, &meshes, jobs, &|m| {
+            bars.println(m)
+        });
+    plots.extend(piles);
+    skipped.extend(not_drawn);
     for why in &skipped {
         eprintln!("warning: plot not drawn: {why}");
     }

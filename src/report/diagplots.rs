@@ -33,27 +33,16 @@ pub(crate) fn normal_plot(d: &ModelDiagnostics) -> Res<String> {
     }
     let (x0, x1) = span(pts.iter().map(|p| p.0).chain([-3.5, 3.5])).ok_or("nothing finite")?;
     let (y0, y1) = span(pts.iter().map(|p| p.1)).ok_or("nothing finite")?;
-    svg_of(|root| {
-        let mut chart = builder(&root, "Normal plot of residuals (reduced model)")
-            .build_cartesian_2d(x0..x1, y0..y1)?;
-        styled(&mut chart.configure_mesh())
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .x_desc("externally studentized residual")
-            .y_desc("normal quantile (Blom's position)")
-            .draw()?;
-        let (lo, hi) = (x0.max(y0), x1.min(y1));
-        chart
-            .draw_series(LineSeries::new([(lo, lo), (hi, hi)], GREY.stroke_width(1)))?
-            .label("standard normal residuals")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREY));
-        chart
-            .draw_series(pts.iter().map(|p| Circle::new(*p, 4, BAR.filled())))?
-            .label("run")
-            .legend(|(x, y)| Circle::new((x + 10, y), 4, BAR.filled()));
-        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
-        Ok(())
-    })
+    super::plots::on_diagonal(
+        "Normal plot of residuals (reduced model)",
+        &pts,
+        [(x0, x1), (y0, y1)],
+        [
+            "externally studentized residual",
+            "normal quantile (Blom's position)",
+        ],
+        "standard normal residuals",
+    )
 }
 
 /// A measure by run with its limit lines (value, label).
@@ -129,57 +118,50 @@ pub(crate) fn influence(
             .filter_map(|r| f(r).map(|v| (r.run, v)))
             .collect()
     };
-    let lim = |v: f64, what: &str| format!("{what} {}", f4(v));
+    let lim = |v: f64, what: &str| vec![(v, format!("{what} {}", f4(v)))];
+    // A pair of ± limits shares one legend entry.
+    let pm = |v: f64, what: &str| {
+        let l = lim(v, what);
+        [l.clone(), vec![(-v, l[0].1.clone())]].concat()
+    };
+    let one =
+        |stem, name: &str, measure, values: Vec<(usize, f64)>, limits: Vec<(f64, String)>, bars| {
+            let title = format!("{name} (reduced model)");
+            let svg = by_run(&title, measure, &values, &limits, bars);
+            (stem, format!("{name} by run (reduced model)"), svg)
+        };
     vec![
-        (
+        one(
             "residuals_vs_run",
-            "Externally studentized residuals vs run (reduced model)".to_string(),
-            by_run(
-                "Residuals vs run (reduced model)",
-                "externally studentized residual",
-                &get(|r| r.student_ext),
-                &[
-                    (d.student_limit, lim(d.student_limit, "±")),
-                    (-d.student_limit, lim(d.student_limit, "±")),
-                ],
-                false,
-            ),
+            "Externally studentized residuals",
+            "externally studentized residual",
+            get(|r| r.student_ext),
+            pm(d.student_limit, "±"),
+            false,
         ),
-        (
+        one(
             "cooks_distance",
-            "Cook's distance by run (reduced model)".to_string(),
-            by_run(
-                "Cook's distance (reduced model)",
-                "Cook's distance",
-                &get(|r| r.cooks),
-                &[(d.cooks_limit, lim(d.cooks_limit, "limit"))],
-                true,
-            ),
+            "Cook's distance",
+            "Cook's distance",
+            get(|r| r.cooks),
+            lim(d.cooks_limit, "limit"),
+            true,
         ),
-        (
+        one(
             "leverage",
-            "Leverage by run (reduced model)".to_string(),
-            by_run(
-                "Leverage (reduced model)",
-                "leverage",
-                &get(|r| Some(r.leverage)),
-                &[(d.leverage_limit, lim(d.leverage_limit, "2p/n ="))],
-                true,
-            ),
+            "Leverage",
+            "leverage",
+            get(|r| Some(r.leverage)),
+            lim(d.leverage_limit, "2p/n ="),
+            true,
         ),
-        (
+        one(
             "dffits",
-            "DFFITS by run (reduced model)".to_string(),
-            by_run(
-                "DFFITS (reduced model)",
-                "DFFITS",
-                &get(|r| r.dffits),
-                &[
-                    (d.dffits_limit, lim(d.dffits_limit, "± 2√(p/n) =")),
-                    (-d.dffits_limit, lim(d.dffits_limit, "± 2√(p/n) =")),
-                ],
-                false,
-            ),
+            "DFFITS",
+            "DFFITS",
+            get(|r| r.dffits),
+            pm(d.dffits_limit, "± 2√(p/n) ="),
+            false,
         ),
     ]
 }

@@ -308,8 +308,8 @@ fn runs(out: &mut Vec<Block>, c: &Campaign) {
     tb.col("particles").col("simulated (s)");
     tb.header.push("status".into());
     tb.numeric.push(false);
-    for r in &c.runs {
-        let mut row = vec![r.stage.clone(), r.run.to_string()];
+    for (r, n) in c.runs.iter().zip(super::run_numbers(c)) {
+        let mut row = vec![r.stage.clone(), n.to_string()];
         row.extend(
             factors
                 .iter()
@@ -337,6 +337,9 @@ fn runs(out: &mut Vec<Block>, c: &Campaign) {
     out.push(Block::Table(tb));
     out.push(para("± is the response's standard uncertainty where its measurement gives one (the repose angle: the spread of its azimuth sectors and the flank fit's error). Particles and simulated time are those of the built-in engine's runs (— for recorded and external backends). The wall time of each run and whether it came from the store are in runs.csv; every value at full precision is in report.json."));
 }
+
+/// What the pile figures show.
+const PILES: &str = "The final state of the centre run and of the verification runs. Above, every sphere seen from the side (projected on the vertical plane of the view through the pile axis; one disc per half-diameter cell), coloured by height, with the fitted flank line at the measured angle on both sides. Below, the mean radial profile the angle is measured on: the surface height in each radial bin, averaged over the azimuth sectors, the flank range the line was fitted over (from the end of the cap to the start of the foot), and the pile height (grey). The angle is the mean over the sectors, ± its standard uncertainty.";
 
 fn figures(out: &mut Vec<Block>, plots: &[Plot], stage: &str) {
     for (i, p) in plots.iter().enumerate() {
@@ -625,6 +628,11 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
             }
         }
     }
+    if plots.iter().any(|p| p.stage == "pile") {
+        out.push(Block::Heading(2, "Piles".into()));
+        out.push(para(PILES));
+        figures(&mut out, plots, "pile");
+    }
     runs(&mut out, c);
     if let Some(why) = &c.stopped {
         out.push(Block::Heading(2, "Stopped".into()));
@@ -634,12 +642,13 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
     let unsettled: Vec<Vec<Inline>> = c
         .runs
         .iter()
-        .filter(|r| r.unsettled)
-        .map(|r| {
+        .zip(super::run_numbers(c))
+        .filter(|(r, _)| r.unsettled)
+        .map(|(r, n)| {
             vec![
                 t(format!(
-                    "{} run {} ({}, seed {}): ",
-                    r.stage, r.run, r.test, r.seed
+                    "{} run {n} ({}, seed {}): ",
+                    r.stage, r.test, r.seed
                 )),
                 Inline::Code(r.hash[..r.hash.len().min(12)].to_string()),
             ]
@@ -782,7 +791,8 @@ fn calibration(out: &mut Vec<Block>, c: &CalibrateOut, plots: &[Plot]) {
     }
     out.push(Block::Table(tb));
     out.push(para(format!(
-        "The solution set (where the surrogates give a verification at least an even chance) covers {} % of the factor box; importance is each factor's first-order share of the surrogates' variance.{}",
+        "With every run in, the surrogates give replicate runs at the calibrated point a probability of {} to pass (the slices below show it over two factors at a time; a verification's own probability above is the one predicted before its runs). The solution set (where the surrogates give a verification at least an even chance) covers {} % of the factor box; importance is each factor's first-order share of the surrogates' variance.{}",
+        f4(c.probability),
         f4(100.0 * c.solution_set.fraction),
         if c.targets.len() < c.factors.len() {
             format!(

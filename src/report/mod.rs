@@ -114,6 +114,20 @@ pub(crate) fn run_responses(c: &Campaign) -> Vec<(String, String)> {
     out
 }
 
+/// Each run's number within its stage, in the order the stage ran them (a calibration's
+/// rounds continue its numbering, as its table of runs does).
+pub(crate) fn run_numbers(c: &Campaign) -> Vec<usize> {
+    let mut seen: IndexMap<&str, usize> = IndexMap::new();
+    c.runs
+        .iter()
+        .map(|r| {
+            let n = seen.entry(r.stage.as_str()).or_insert(0);
+            *n += 1;
+            *n
+        })
+        .collect()
+}
+
 /// The stage factors of the runs, in order of first appearance.
 pub(crate) fn run_factors(c: &Campaign) -> Vec<String> {
     let mut out: Vec<String> = Vec::new();
@@ -188,8 +202,8 @@ pub fn runs_csv(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> String {
         );
     }
     s += ",particles,simulated_time (s),status,unsettled,cached,wall_time (s),hash\n";
-    for r in &c.runs {
-        let _ = write!(s, "{},{},{},{}", r.stage, r.run, r.test, r.seed);
+    for (r, n) in c.runs.iter().zip(run_numbers(c)) {
+        let _ = write!(s, "{},{n},{},{}", r.stage, r.test, r.seed);
         for f in &factors {
             s += &format!(
                 ",{}",

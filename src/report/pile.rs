@@ -1,20 +1,24 @@
 //! The pile view (EDEM's protractor view): the final pile seen from the side, its spheres
 //! projected on the vertical plane of the view and coloured by height, above its mean
-//! radial profile with the fitted flank and the angle of repose. Pure: an SVG from a
-//! snapshot and the measurement made on it.
+//! radial profile with the fitted flank and the angle of repose. Pure: a [`PileView`]
+//! from a snapshot and the measurement made on it (what a campaign keeps of a run's final
+//! state), an SVG from the view.
 
 use super::plots::{builder, colour, legend, styled, svg_of, tick, Res, BAR, GREY, SIG};
 use super::short;
 use crate::dem::response::{ReposeAngle, ReposeOptions};
 use crate::dem::snapshot::Snapshot;
+use crate::run::campaign::{CalibrateOut, Campaign, StageResult};
+use indexmap::IndexMap;
 use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// At most this many discs are drawn: one per half-diameter cell of the side view (the
 /// picture is the same), then every k-th.
 const MAX_DISCS: usize = 4000;
 
-/// The side view's discs: (u, height above the floor, radius), m, and the mean diameter.
-fn side_discs(snap: &Snapshot, opts: &ReposeOptions, a: &ReposeAngle) -> (Vec<[f64; 3]>, f64) {
+/// The side view's discs: (u, height above the floor, radius), m.
+fn side_discs(snap: &Snapshot, opts: &ReposeOptions, a: &ReposeAngle) -> Vec<[f64; 3]> {
     let (c, s) = (opts.view_azimuth.cos(), opts.view_azimuth.sin());
     let kept: Vec<&crate::dem::snapshot::SphereSnap> = snap
         .spheres
@@ -27,7 +31,7 @@ fn side_discs(snap: &Snapshot, opts: &ReposeOptions, a: &ReposeAngle) -> (Vec<[f
         })
         .collect();
     if kept.is_empty() {
-        return (Vec::new(), 0.0);
+        return Vec::new();
     }
     let d = 2.0 * kept.iter().map(|p| p.radius).sum::<f64>() / kept.len() as f64;
     let cell = d / 2.0;
@@ -43,7 +47,39 @@ fn side_discs(snap: &Snapshot, opts: &ReposeOptions, a: &ReposeAngle) -> (Vec<[f
     }
     let discs: Vec<[f64; 3]> = seen.into_values().collect();
     let k = discs.len().div_ceil(MAX_DISCS).max(1);
-    (discs.into_iter().step_by(k).collect(), d)
+    discs.into_iter().step_by(k).collect()
+}
+
+/// What the pile view draws of a run's final state, SI: the side view's discs and the
+/// measurement's profile, flank and angle. Small (at most [`MAX_DISCS`] discs) and
+/// serialisable, so a campaign can keep it beside the run's record.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PileView {
+    /// (horizontal position in the view, height above the floor, radius), m.
+    pub discs: Vec<[f64; 3]>,
+    /// The mean radial profile: (radius from the axis, height above the floor), m.
+    pub profile: Vec<[f64; 2]>,
+    /// Radial range of the fitted flank, m.
+    pub flank: [f64; 2],
+    /// The angle of repose and its standard uncertainty, rad.
+    pub angle: f64,
+    pub uncertainty: f64,
+    /// Pile height above the floor, m.
+    pub height: f64,
+}
+
+impl PileView {
+    /// The view of `snap`'s pile as `a` measured it with `opts`.
+    pub fn new(snap: &Snapshot, opts: &ReposeOptions, a: &ReposeAngle) -> PileView {
+        PileView {
+            discs: side_discs(snap, opts, a),
+            profile: a.profile.clone(),
+            flank: a.flank,
+            angle: a.angle,
+            uncertainty: a.uncertainty,
+            height: a.height,
+        }
+    }
 }
 
 /// The pile of `snap` as `a` measured it with `opts`: side view above, radial profile
@@ -54,9 +90,22 @@ pub fn pile_svg(
     a: &ReposeAngle,
     title: &str,
 ) -> Res<String> {
-    let (discs, _) = side_discs(snap, opts, a);
+    view_svg(&PileView::new(snap, opts, a), title)
+}
+
+/// The SVG of a pile view: side view above, radial profile below; `title` names the run.
+pub fn view_svg(a: &PileView, title: &str) -> Res<String> {
+    let discs = &a.discs;
     if discs.is_empty() || a.profile.is_empty() {
         return Err("no sphere in the pile".into());
+    }
+    let finite = discs.iter().flatten().chain(a.profile.iter().flatten());
+    if !finite
+        .chain(&a.flank)
+        .chain([&a.angle, &a.uncertainty, &a.height])
+        .all(|v| v.is_finite())
+    {
+        return Err("a value of the pile is not finite".into());
     }
     let mm = 1e3;
     let r_max = discs
@@ -175,4 +224,156 @@ pub fn pile_svg(
         legend(&mut prof, SeriesLabelPosition::LowerLeft)?;
         Ok(())
     })
+}
+
+/// A run whose pile a campaign's report shows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PileRun {
+    /// Index into [`Campaign::runs`].
+    pub row: usize,
+    /// Its file stem under `plots/`: `pile_<stage>_<n>`, `n` its number in the stage (as
+    /// the runs table and runs.csv number it).
+    pub stem: String,
+    /// What the run is, for the caption.
+    pub label: String,
+}
+
+/// At most this many runs' piles in a report.
+pub const MAX_PILES: usize = 8;
+
+/// The runs whose piles the report shows: the centre run of each surface design and of
+/// each calibration's start design (its most central point), and the runs of the last
+/// verification (the verify stage's, or the calibration's at its calibrated point). A run
+/// is listed once; at most [`MAX_PILES`].
+pub fn pile_runs(c: &Campaign) -> Vec<PileRun> {
+    let mut picked: Vec<(usize, String)> = Vec::new();
+    let rows_of = |stage: &str| -> Vec<usize> {
+        (0..c.runs.len())
+            .filter(|&i| c.runs[i].stage == stage)
+            .collect()
+    };
+    let at = |stage: &str, point: &IndexMap<String, f64>| -> Vec<usize> {
+        rows_of(stage)
+            .into_iter()
+            .filter(|&i| same_point(&c.runs[i].factors, point))
+            .collect()
+    };
+    for st in &c.stages {
+        match st {
+            StageResult::Surface {
+                factors, design, ..
+            } => {
+                if let Some(d) = design.iter().find(|d| d.coded.iter().all(|x| *x == 0.0)) {
+                    let point = factors
+                        .iter()
+                        .cloned()
+                        .zip(d.natural.iter().copied())
+                        .collect();
+                    if let Some(&i) = at("surface", &point).first() {
+                        picked.push((i, "the centre run of the surface design".into()));
+                    }
+                }
+            }
+            StageResult::Calibrate(cal) => {
+                let stage = if cal.follow_up {
+                    "follow-up"
+                } else {
+                    "calibrate"
+                };
+                // The start design's centre: the point it runs twice (for a pure-error
+                // estimate), else its most central one.
+                let start: Vec<&IndexMap<String, f64>> = cal
+                    .history
+                    .iter()
+                    .filter(|r| r.purpose == crate::calibrate::Purpose::Initial)
+                    .map(|r| &r.factors)
+                    .collect();
+                let twice = start
+                    .iter()
+                    .find(|p| start.iter().filter(|q| same_point(p, q)).count() > 1);
+                let centre = twice.or_else(|| {
+                    start
+                        .iter()
+                        .min_by(|a, b| centrality(a, cal).total_cmp(&centrality(b, cal)))
+                });
+                if let Some(p) = centre {
+                    if let Some(&i) = at(stage, p).first() {
+                        picked.push((i, format!("the centre run of the {stage} start design")));
+                    }
+                }
+                if let Some(v) = cal.verifications.last() {
+                    let runs = at(stage, &v.factors);
+                    let n = runs.len();
+                    let what = if v.passed { "passed" } else { "failed" };
+                    for (k, i) in runs.into_iter().enumerate() {
+                        picked.push((
+                            i,
+                            format!(
+                                "verification run {} of {n} at the {stage} point (the verification {what})",
+                                k + 1
+                            ),
+                        ));
+                    }
+                }
+            }
+            StageResult::Verify { passed, .. } => {
+                let runs = rows_of("verify");
+                let n = runs.len();
+                let what = match passed {
+                    Some(true) => " (the verification passed)",
+                    Some(false) => " (the verification failed)",
+                    None => "",
+                };
+                for (k, i) in runs.into_iter().enumerate() {
+                    picked.push((i, format!("verification run {} of {n}{what}", k + 1)));
+                }
+            }
+            _ => {}
+        }
+    }
+    let numbers = super::run_numbers(c);
+    let mut out: Vec<PileRun> = Vec::new();
+    for (row, label) in picked {
+        if out.len() == MAX_PILES || out.iter().any(|p| c.runs[p.row].hash == c.runs[row].hash) {
+            continue;
+        }
+        let (r, n) = (&c.runs[row], numbers[row]);
+        out.push(PileRun {
+            row,
+            stem: format!(
+                "pile_{}_{n}",
+                r.stage.replace(|ch: char| !ch.is_ascii_alphanumeric(), "_")
+            ),
+            label,
+        });
+    }
+    out
+}
+
+/// The same factor settings (to 1e-9 of each value: the campaign hands the same numbers
+/// to the rows and the stage results, this only absorbs a unit conversion's rounding).
+fn same_point(a: &IndexMap<String, f64>, b: &IndexMap<String, f64>) -> bool {
+    a.len() == b.len()
+        && b.iter().all(|(k, v)| {
+            a.get(k)
+                .is_some_and(|x| (x - v).abs() <= 1e-9 * x.abs().max(v.abs()).max(1e-300))
+        })
+}
+
+/// Squared distance of a calibration run from the centre of the factor box, coded.
+fn centrality(point: &IndexMap<String, f64>, cal: &CalibrateOut) -> f64 {
+    cal.factors
+        .iter()
+        .zip(&cal.ranges)
+        .map(|(f, r)| {
+            let x = point.get(f).copied().unwrap_or(f64::NAN);
+            let half = (r.high - r.low) / 2.0;
+            let z = (x - (r.low + r.high) / 2.0) / half;
+            if z.is_finite() {
+                z * z
+            } else {
+                f64::INFINITY
+            }
+        })
+        .sum()
 }

@@ -42,14 +42,6 @@ pub(crate) const GREY: RGBColor = RGBColor(120, 120, 120);
 pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, Vec<String>) {
     let mut out = Vec::new();
     let mut skipped = Vec::new();
-    let optimum = c.stages.iter().find_map(|s| match s {
-        StageResult::Optimise {
-            factors, solutions, ..
-        } => solutions
-            .first()
-            .map(|s| (factors.clone(), s.coded.clone())),
-        _ => None,
-    });
     let diag = super::diagnostics::diagnostics(c);
     let mut push = |file: String, title: String, stage: &'static str, svg: Res<String>| match svg {
         Ok(svg) if !svg.contains("NaN") => out.push(Plot {
@@ -73,7 +65,7 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
                             sl.factors[1]
                         ),
                         format!(
-                            "Probability that a verification passes over {} and {} (other factors at the calibrated point)",
+                            "Probability that a verification passes over {} and {} (other factors at the calibrated point, ×); the black line is P = 0.5, the edge of the solution set",
                             sl.factors[0], sl.factors[1]
                         ),
                         if cal.follow_up { "follow-up" } else { "calibrate" },
@@ -115,12 +107,8 @@ pub fn plots(c: &Campaign, info: &IndexMap<String, FactorInfo>) -> (Vec<Plot>, V
                 alpha,
                 ..
             } => {
-                let at: Vec<f64> = match &optimum {
-                    Some((f, coded)) if f == factors && coded.len() == factors.len() => {
-                        coded.clone()
-                    }
-                    _ => vec![0.0; factors.len()],
-                };
+                let optimum = super::diagnostics::optimum(c, factors);
+                let at = optimum.clone().unwrap_or_else(|| vec![0.0; factors.len()]);
                 let held = if optimum.is_some() {
                     "the optimum"
                 } else {
@@ -370,6 +358,16 @@ pub(crate) fn tick(v: &f64) -> String {
     short(*v)
 }
 
+/// A tick on an axis of whole numbers from 1 (steps, runs): blank between them.
+fn whole_tick(v: &f64) -> String {
+    let r = v.round();
+    if (v - r).abs() < 1e-6 && r >= 1.0 {
+        format!("{r}")
+    } else {
+        String::new()
+    }
+}
+
 fn pareto(fit: &Fit, alpha: f64) -> Res<String> {
     let mut effects: Vec<(String, f64, bool)> = fit.coefficients[1..]
         .iter()
@@ -510,14 +508,7 @@ fn climb(
         styled(&mut chart.configure_mesh())
             .disable_x_mesh()
             .x_labels(n)
-            .x_label_formatter(&|v| {
-                let r = v.round();
-                if (v - r).abs() < 1e-6 && r >= 1.0 {
-                    format!("{r}")
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&whole_tick)
             .y_label_formatter(&tick)
             .x_desc("step")
             .y_desc(format!("{response} ({unit})"))
@@ -1154,18 +1145,37 @@ fn predicted_vs_actual(fit: &Fit, label: &str) -> Res<String> {
         .filter(|(a, p)| a.is_finite() && p.is_finite())
         .collect();
     let (lo, hi) = span(pts.iter().flat_map(|p| [p.0, p.1])).ok_or("nothing finite")?;
+    on_diagonal(
+        "Predicted vs actual (reduced model)",
+        &pts,
+        [(lo, hi), (lo, hi)],
+        [&format!("actual {label}"), &format!("predicted {label}")],
+        "predicted = actual",
+    )
+}
+
+/// One dot per run over `ranges` (x, y) with the grey line y = x (`line`, its legend);
+/// `desc`: the axes' titles.
+pub(crate) fn on_diagonal(
+    title: &str,
+    pts: &[(f64, f64)],
+    ranges: [(f64, f64); 2],
+    desc: [&str; 2],
+    line: &str,
+) -> Res<String> {
+    let [(x0, x1), (y0, y1)] = ranges;
     svg_of(|root| {
-        let mut chart = builder(&root, "Predicted vs actual (reduced model)")
-            .build_cartesian_2d(lo..hi, lo..hi)?;
+        let mut chart = builder(&root, title).build_cartesian_2d(x0..x1, y0..y1)?;
         styled(&mut chart.configure_mesh())
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
-            .x_desc(format!("actual {label}"))
-            .y_desc(format!("predicted {label}"))
+            .x_desc(desc[0])
+            .y_desc(desc[1])
             .draw()?;
+        let (lo, hi) = (x0.max(y0), x1.min(y1));
         chart
             .draw_series(LineSeries::new([(lo, lo), (hi, hi)], GREY.stroke_width(1)))?
-            .label("predicted = actual")
+            .label(line)
             .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], GREY));
         chart
             .draw_series(pts.iter().map(|p| Circle::new(*p, 4, BAR.filled())))?
@@ -1266,14 +1276,7 @@ fn verify(v: &Verify) -> Res<String> {
         styled(&mut chart.configure_mesh())
             .disable_x_mesh()
             .x_labels(pts.len())
-            .x_label_formatter(&|x| {
-                let r = x.round();
-                if (x - r).abs() < 1e-6 && r >= 1.0 {
-                    format!("{r}")
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&whole_tick)
             .y_label_formatter(&tick)
             .x_desc("verification run")
             .y_desc(v.label)
@@ -1389,13 +1392,32 @@ fn solution_slice(
             .label_style((FONT, 14))
             .axis_desc_style((FONT, 14))
             .draw()?;
+        // The solution set's edge: P = 0.5 between the grid's nodes (node (i, j) at
+        // (x[i], y[j]); marching squares reads rows, so y first).
+        let z: Vec<Vec<f64>> = (0..n)
+            .map(|j| (0..n).map(|i| sl.probability[i][j]).collect())
+            .collect();
+        let at = |v: &[f64], k: f64| {
+            let i = (k.floor() as usize).min(n - 2);
+            v[i] + (k - i as f64) * (v[i + 1] - v[i])
+        };
+        for line in chain(crossings(&z, 0.5)) {
+            let pts: Vec<(f64, f64)> = line
+                .iter()
+                .map(|(c, r)| (at(&sl.x, *c), at(&sl.y, *r)))
+                .collect();
+            chart.draw_series([PathElement::new(pts, BLACK.stroke_width(2))])?;
+        }
         if let (Some(x), Some(y)) = (point.get(&sl.factors[0]), point.get(&sl.factors[1])) {
             chart.draw_series([Cross::new((*x, *y), 7, WHITE.stroke_width(3))])?;
             chart.draw_series([Cross::new((*x, *y), 6, RED.stroke_width(2))])?;
         }
-        // the scale: 0 at the bottom, 1 at the top
+        // The scale, 0 at the bottom and 1 at the top, level with the map.
         let mut legend = ChartBuilder::on(&right)
-            .margin(40)
+            .margin_top(45)
+            .margin_bottom(62)
+            .margin_left(4)
+            .margin_right(40)
             .y_label_area_size(40)
             .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
         legend.draw_series((0..20).map(|k| {
