@@ -749,3 +749,50 @@ fn the_piles_of_a_calibration_are_drawn_and_kept() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The runs a classic chain's report shows the piles of (#17.2): the surface design's
+/// first centre point and each verification run, numbered as the runs table numbers
+/// them (.ci/browser-small.calib: Box–Behnken with 3 centres, 3 verification runs).
+#[test]
+fn the_piles_of_a_classic_chain_are_its_centre_and_verification_runs() {
+    use calib::run::campaign::{self, Options, StageResult};
+    let path = root().join(".ci/browser-small.calib");
+    let (spec, d) = calib::check::check(&read(&path), &calib::cli::check::DiskFiles::beside(&path));
+    let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
+    let store = calib::run::store::MemoryStore::default();
+    let opts = Options {
+        fidelity: "full".into(),
+        jobs: 2,
+    };
+    let c = campaign::run(&spec, &opts, &store, &Default::default(), &|_| {}).expect("campaign");
+    let picked = calib::report::pile::pile_runs(&c);
+    let centre = c
+        .stages
+        .iter()
+        .find_map(|s| match s {
+            StageResult::Surface { design, .. } => design
+                .iter()
+                .find(|d| d.coded.iter().all(|x| *x == 0.0))
+                .map(|d| d.run),
+            _ => None,
+        })
+        .expect("a centre point");
+    let stems: Vec<&str> = picked.iter().map(|p| p.stem.as_str()).collect();
+    let want = format!("pile_surface_{centre}");
+    assert_eq!(
+        stems,
+        [
+            want.as_str(),
+            "pile_verify_1",
+            "pile_verify_2",
+            "pile_verify_3"
+        ]
+    );
+    assert_eq!(c.runs[picked[0].row].stage, "surface");
+    assert!(picked[1..].iter().all(|p| c.runs[p.row].stage == "verify"));
+    assert!(
+        picked[1].label.contains("verification run 1 of 3"),
+        "{}",
+        picked[1].label
+    );
+}
