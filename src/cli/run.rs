@@ -8,7 +8,7 @@ use crate::report::{self, Provenance};
 use crate::run::campaign::{self, Options};
 use crate::run::execute::{Executor, LocalPool};
 use crate::run::slurm::Slurm;
-use crate::run::store::{DirStore, NoLock, ENGINE_VERSION};
+use crate::run::store::{DirStore, NoLock, StoreLock, ENGINE_VERSION};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -50,6 +50,28 @@ pub enum ExecutorKind {
     Local,
     /// A SLURM job array per stage
     Slurm,
+}
+
+/// The store's lock for a command that computes runs (`run`, `compare`, `diagnose`): one
+/// at a time on a store. A read-only store takes no lock and still serves what it holds
+/// (a note says so); a store in use is an error (exit 2).
+pub fn hold_store(root: &Path) -> Result<Option<StoreLock>, ExitCode> {
+    match crate::run::store::lock_store(root) {
+        Ok(l) => Ok(Some(l)),
+        Err(NoLock::Held(holder)) => {
+            eprintln!(
+                "error: another campaign is running on the store {} ({holder}): wait for it to end, or give this one another --store",
+                root.display()
+            );
+            Err(ExitCode::from(2))
+        }
+        Err(NoLock::ReadOnly(why)) => {
+            eprintln!(
+                "note: the store cannot be written ({why}): runs it holds are read from it, a run it lacks cannot be kept"
+            );
+            Ok(None)
+        }
+    }
 }
 
 /// The SLURM executor of the command line: absolute paths, as the nodes will see them.
@@ -145,22 +167,9 @@ pub fn run(args: &Args) -> ExitCode {
             .clone()
             .unwrap_or_else(|| dir.join(".calib")),
     };
-    // One campaign at a time on a store; a read-only store still serves what it holds.
-    let _lock = match crate::run::store::lock_store(&store.root) {
-        Ok(l) => Some(l),
-        Err(NoLock::Held(holder)) => {
-            eprintln!(
-                "error: another campaign is running on the store {} ({holder}): wait for it to end, or give this one another --store",
-                store.root.display()
-            );
-            return ExitCode::from(2);
-        }
-        Err(NoLock::ReadOnly(why)) => {
-            eprintln!(
-                "note: the store cannot be written ({why}): runs it holds are read from it, a run it lacks cannot be kept"
-            );
-            None
-        }
+    let _lock = match hold_store(&store.root) {
+        Ok(l) => l,
+        Err(code) => return code,
     };
     // The reports' folder must take files before any simulation is run.
     if let Err(e) = writable(&out) {
@@ -246,7 +255,13 @@ pub fn run(args: &Args) -> ExitCode {
         }
     };
     let info = report::factor_info(&spec);
-    let (plots, skipped) = report::plots(&campaign, &info);
+    let (mut plots, mut skipped) = report::plots(&campaign, &info);
+    let (piles, not_drawn) =
+        super::report_piles::piles(&spec, &campaign, &store, &meshes, jobs, &|m| {
+            bars.println(m)
+        });
+    plots.extend(piles);
+    skipped.extend(not_drawn);
     for why in &skipped {
         eprintln!("warning: plot not drawn: {why}");
     }
