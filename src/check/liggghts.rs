@@ -107,28 +107,40 @@ impl Checker<'_> {
                     );
                 }
             }
-            // Moving bodies.
+            // Moving and rough bodies.
             for it in &t.items {
                 let TestItem::Body { name, .. } = it else {
                     continue;
                 };
-                if test
-                    .bodies
-                    .get(&name.name)
-                    .is_some_and(|b| !b.motion.is_empty())
-                {
+                let Some(b) = test.bodies.get(&name.name) else {
+                    continue;
+                };
+                let unsupported = [
+                    (
+                        !b.motion.is_empty(),
+                        "moving",
+                        "has a motion",
+                        "calib does not translate motions to LIGGGHTS' `fix move/mesh` yet: \
+                         run this test on the built-in engine",
+                    ),
+                    (
+                        b.rough.is_some(),
+                        "rough",
+                        "has fixed spheres",
+                        "calib does not translate fixed spheres to LIGGGHTS' frozen atoms \
+                         (`fix freeze`) yet: run this test on the built-in engine",
+                    ),
+                ];
+                for (_, what, label, help) in unsupported.into_iter().filter(|u| u.0) {
                     self.err(
                         Diagnostic::new(
                             Code::LiggghtsUnsupported,
                             name.span,
-                            format!("moving body `{}` cannot run on LIGGGHTS yet", name.name),
+                            format!("{what} body `{}` cannot run on LIGGGHTS yet", name.name),
                         )
-                        .label("has a motion")
+                        .label(label)
                         .also(chosen, chosen_label.clone())
-                        .help(
-                            "calib does not translate motions to LIGGGHTS' `fix move/mesh` yet: \
-                             run this test on the built-in engine",
-                        ),
+                        .help(help),
                     );
                 }
             }

@@ -137,6 +137,13 @@ impl Bounds {
         hi: 1.0,
         hi_open: false,
     };
+    /// A rough layer's coverage: (0, 0.5], below the jamming limit of random discs.
+    pub const COVERAGE: Bounds = Bounds {
+        lo: 0.0,
+        lo_open: true,
+        hi: 0.5,
+        hi_open: false,
+    };
     pub const AT_LEAST_ONE: Bounds = Bounds {
         lo: 1.0,
         lo_open: false,

@@ -379,6 +379,30 @@ pub struct Body {
     /// Base centre of the body (bottom face of a box or cylinder, outlet of a cone), m.
     pub position: Vec3,
     pub motion: Vec<Motion>,
+    /// Fixed spheres glued to one of the body's faces (a rough surface).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rough: Option<Rough>,
+}
+
+/// A layer of fixed spheres on a flat face of a body, placed at random without overlap
+/// (`dem::geometry::layer`): centres on the face, so each sphere stands `radius` above it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Rough {
+    /// m
+    pub radius: f64,
+    /// Fraction of the face's area the spheres' discs cover, (0, 0.5].
+    pub coverage: f64,
+    /// Seed of the layer's placement (the same layer in every run).
+    pub seed: u64,
+    pub face: Face,
+}
+
+/// A flat face of a body: a cylinder's cap or a box's floor or lid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Face {
+    Top,
+    Bottom,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

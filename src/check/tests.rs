@@ -904,7 +904,7 @@ impl Checker<'_> {
         };
         let props = self.props(
             block.unwrap_or(&empty),
-            &["material", "at", "motion*"],
+            &["material", "at", "motion*", "rough"],
             &what,
         );
         let material = match props.get("material") {
@@ -932,11 +932,116 @@ impl Checker<'_> {
                 motion.push(m);
             }
         }
+        let rough = match (props.get("rough"), &body_shape) {
+            (Some(p), Some(shape)) => Some(self.rough(&p.value, shape)?),
+            _ => None,
+        };
         Some(Body {
             shape: body_shape?,
             material: material?,
             position: position?,
             motion,
+            rough,
+        })
+    }
+
+    /// `rough spheres(radius R, coverage C, seed S, face top|bottom)`: a layer of fixed
+    /// spheres on a flat face of `shape` (a cylinder's cap, a box's floor or closed lid).
+    fn rough(&mut self, v: &ast::Value, shape: &BodyShape) -> Option<Rough> {
+        let example = "write `rough spheres(radius 1 mm, coverage 50 %, seed 1)`";
+        let call = match &v.kind {
+            ValueKind::Call(c) if c.name.name == "spheres" => c,
+            _ => {
+                self.err(
+                    Diagnostic::new(
+                        Code::WrongValue,
+                        v.span,
+                        "a rough surface is `spheres(...)`",
+                    )
+                    .label("not a layer of spheres")
+                    .help(example),
+                );
+                return None;
+            }
+        };
+        self.args_only(call, &["radius", "coverage", "seed", "face"], "spheres");
+        let radius = self.arg(call, "radius", "spheres", "1 mm").and_then(|a| {
+            self.bounded(
+                &a.value,
+                Dim::LENGTH,
+                Bounds::POSITIVE,
+                "fixed sphere radius",
+            )
+        });
+        let coverage = self
+            .arg(call, "coverage", "spheres", "50 %")
+            .and_then(|a| self.bounded(&a.value, Dim::NONE, Bounds::COVERAGE, "coverage"));
+        let seed = match call.named("seed") {
+            Some(a) => self.count(&a.value, 0, "seed").map(u64::from),
+            None => Some(0),
+        };
+        // The faces the shape has: (top, bottom).
+        let (top, bottom) = match shape {
+            BodyShape::Cylinder { capped, .. } => (
+                matches!(capped, Caps::Top | Caps::Both),
+                matches!(capped, Caps::Bottom | Caps::Both),
+            ),
+            BodyShape::Box { open_top, .. } => (!open_top, true),
+            _ => (false, false),
+        };
+        if !(top || bottom) {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    "only a cylinder's cap or a box's floor or lid can be rough",
+                )
+                .label("no flat face here")
+                .help("put the rough layer on a `cylinder(...)` or `box(...)` with a cap"),
+            );
+            return None;
+        }
+        let face = match call.named("face") {
+            None if bottom => Some(Face::Bottom),
+            None => Some(Face::Top),
+            Some(a) => match a.value.as_ident().map(|i| i.name.as_str()) {
+                Some("top") if top => Some(Face::Top),
+                Some("bottom") if bottom => Some(Face::Bottom),
+                Some(f @ ("top" | "bottom")) => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            a.value.span,
+                            format!("the body has no {f} face"),
+                        )
+                        .label("no such face")
+                        .help(if top {
+                            "write `face top`, or give the cylinder `capped both`"
+                        } else {
+                            "write `face bottom`, or close the top (`capped both`, `open_top no`)"
+                        }),
+                    );
+                    None
+                }
+                _ => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            a.value.span,
+                            "`face` takes top or bottom",
+                        )
+                        .label("not a face")
+                        .help("write `face top`"),
+                    );
+                    None
+                }
+            },
+        };
+        Some(Rough {
+            radius: radius?,
+            coverage: coverage?,
+            seed: seed?,
+            face: face?,
         })
     }
 

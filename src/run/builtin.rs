@@ -164,6 +164,10 @@ pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, Ru
                 )
             }
         };
+        let surface = match &b.rough {
+            Some(rough) => rough_layer(name, &b.shape, rough, surface, &r)?,
+            None => surface,
+        };
         walls.push(dem::WallSpec {
             name: name.clone(),
             surface,
@@ -243,6 +247,44 @@ pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, Ru
         particles: Vec::new(),
         run,
     })
+}
+
+/// `base` with the body's rough layer of fixed spheres on its face.
+fn rough_layer(
+    name: &str,
+    shape: &BodyShape,
+    rough: &check::Rough,
+    base: Arc<dyn Surface>,
+    r: &dyn Fn(&check::Val) -> f64,
+) -> Result<Arc<dyn Surface>, RunError> {
+    use crate::dem::geometry::{layer, Face, FixedSpheres};
+    let top = matches!(rough.face, check::Face::Top);
+    let face = match shape {
+        BodyShape::Cylinder {
+            diameter, height, ..
+        } => Face::Disc {
+            radius: r(diameter) / 2.0,
+            z: if top { r(height) } else { 0.0 },
+        },
+        BodyShape::Box { size, .. } => {
+            let s = size.clone().map(|v| r(&v));
+            Face::Rect {
+                half_x: s[0] / 2.0,
+                half_y: s[1] / 2.0,
+                z: if top { s[2] } else { 0.0 },
+            }
+        }
+        _ => {
+            return Err(RunError::Lower(format!(
+                "body `{name}`: only a cylinder or a box can be rough"
+            )))
+        }
+    };
+    let fail = |m: String| RunError::Lower(format!("body `{name}`: {m}"));
+    let spheres = layer(face, rough.radius, rough.coverage, rough.seed).map_err(fail)?;
+    Ok(Arc::new(
+        FixedSpheres::new(spheres, Some(base)).map_err(fail)?,
+    ))
 }
 
 /// The template for `particle` scaled by `k`, added on first use.

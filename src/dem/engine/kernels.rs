@@ -404,7 +404,11 @@ fn wall_forces(
                 delta,
                 vrel: (vc - vwall).into(),
                 wrel: (wv - now.omega).into(),
-                r_eff: r,
+                // A fixed sphere of the wall touches like a particle: R* = r R / (r + R).
+                r_eff: wall
+                    .surface
+                    .feature_radius(contact.feature)
+                    .map_or(r, |rw| r * rw / (r + rw)),
                 m_eff,
             };
             let (f, tr) = evaluate(law, ctx.p.rolling, &kin, &mut hist, ctx.p.dt);

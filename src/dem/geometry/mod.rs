@@ -28,6 +28,11 @@ pub trait Surface: Send + Sync + std::fmt::Debug {
     fn contacts(&self, centre: &Vec3, radius: f64, reach: f64, out: &mut Vec<WallContact>);
     /// Axis-aligned bounding box (local frame), for the neighbour grid and checks.
     fn bounds(&self) -> (Vec3, Vec3);
+    /// The radius of curvature of a convex `feature` (a fixed sphere: the contact then
+    /// uses R* = r R / (r + R), as between particles); `None` for a flat one.
+    fn feature_radius(&self, _feature: u32) -> Option<f64> {
+        None
+    }
 }
 
 /// Infinite plane through the local origin with normal +z (particles live on the +z side).
@@ -68,8 +73,10 @@ pub struct Motion {
 pub mod mesh;
 pub mod primitives;
 mod resolve;
+pub mod spheres;
 pub mod wall;
 
 pub use mesh::{closest_point_on_triangle, Mesh, StlError, TriRegion};
 pub use primitives::{BoxWall, Cone, Cylinder, GeometryError, Rect};
+pub use spheres::{layer, Face, FixedSpheres};
 pub use wall::Wall;
