@@ -5,6 +5,7 @@
 mod design;
 mod items;
 mod liggghts;
+pub mod preflight;
 mod sizes;
 pub mod spec;
 mod tests;
@@ -307,6 +308,19 @@ impl<'a> Checker<'a> {
         let measurements = self.measurements(file, &tests);
         let design = self.design(file, &parameters, &measurements, &tests);
         self.liggghts_limits(file, &tests, &particles, contact.as_ref());
+        if !self
+            .diags
+            .iter()
+            .any(|d| d.code.severity() == crate::diagnostics::Severity::Error)
+        {
+            self.preflight(
+                file,
+                &materials,
+                &particles,
+                fidelities.get(&study.fidelity),
+                &tests,
+            );
+        }
         let fid_name = study.fidelity.clone();
         if !fidelities.contains_key(&fid_name) {
             return None;

@@ -51,6 +51,8 @@ codes! {
     ContactModel = "E0504", Error, "invalid contact model";
     EffectNotEnabled = "W0505", Warning, "property needs an effect the contact model lacks";
     UnusedInteraction = "W0506", Warning, "interaction for materials that never meet";
+    PileTooSmall = "W0507", Warning, "pile predicted too small to measure";
+    OutletTooNarrow = "W0508", Warning, "outlet predicted to block or to empty too slowly";
     PlackettBurman = "E0601", Error, "Plackett-Burman design cannot work";
     BoxBehnken = "E0602", Error, "response-surface design cannot work";
     OptimiseTarget = "E0603", Error, "optimisation target without a measurement";

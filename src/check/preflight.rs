@@ -1,0 +1,355 @@
+//! Pre-flight estimates: warnings, before any run, that a test as written will not give
+//! what it measures. Each is an estimate from the spec's numbers (the poured mass, the
+//! particle size and density, the geometry) and says them.
+
+use super::spec::*;
+use super::values::Env;
+use super::Checker;
+use crate::diagnostics::{Code, Diagnostic};
+use crate::span::Span;
+use crate::syntax::ast::{self, Item, TestItem};
+use indexmap::IndexMap;
+use std::f64::consts::PI;
+
+/// A repose angle needs a pile this many mean grain diameters tall (the response's own
+/// threshold, `dem::response::MIN_PILE_DIAMETERS`; `tests/check_preflight.rs` keeps the two
+/// equal).
+pub const MIN_PILE_DIAMETERS: f64 = 4.0;
+/// A plausible low angle of repose for the estimate (dry glass beads, sand: 22–30°).
+pub const PLAUSIBLE_ANGLE_DEG: f64 = 25.0;
+/// Solid fraction of a poured heap (random loose packing of spheres: 0.55–0.60).
+pub const HEAP_SOLID_FRACTION: f64 = 0.6;
+/// An outlet narrower than this many grain diameters arches (Beverloo's empty annulus is
+/// k = 1.5 d; stable arches form below about 5 d, Zuriguel et al. 2005).
+pub const ARCHING_DIAMETERS: f64 = 5.0;
+/// Beverloo's discharge law W = C ρ_b √g (D − k d)^{5/2} (Beverloo et al. 1961).
+pub const BEVERLOO_C: f64 = 0.58;
+pub const BEVERLOO_K: f64 = 1.5;
+
+/// What a feed pours, for the estimates: its solid volume (m³), its mass (kg) and its
+/// particles' sphere diameters (m) with their number weights.
+struct Pour {
+    solid: f64,
+    mass: f64,
+    /// Σ count × mean sphere diameter, Σ count (for the number-mean diameter).
+    d_sum: f64,
+    count: f64,
+    /// Whether every particle is a single sphere (Beverloo is for spheres).
+    spheres_only: bool,
+}
+
+impl Pour {
+    fn mean_d(&self) -> f64 {
+        self.d_sum / self.count
+    }
+}
+
+impl Checker<'_> {
+    /// The pre-flight warnings of every test (W0507, W0508).
+    pub(super) fn preflight(
+        &mut self,
+        file: &ast::File,
+        materials: &IndexMap<String, Material>,
+        particles: &IndexMap<String, ParticleType>,
+        fidelity: Option<&Fidelity>,
+        tests: &IndexMap<String, Test>,
+    ) {
+        let (saved_c, saved_z) = (
+            std::mem::take(&mut self.conditions),
+            std::mem::take(&mut self.zips),
+        );
+        for item in &file.items {
+            let Item::Test(t) = item else { continue };
+            let Some(test) = tests.get(&t.name.name) else {
+                continue;
+            };
+            let spans: IndexMap<&str, Span> = t
+                .items
+                .iter()
+                .filter_map(|it| match it {
+                    TestItem::Body { name, .. } | TestItem::Response { name, .. } => {
+                        Some((name.name.as_str(), name.span))
+                    }
+                    _ => None,
+                })
+                .collect();
+            self.conditions = test.conditions.clone();
+            self.zips = test.zip.clone();
+            let envs = self.condition_envs(64);
+            let ctx = Ctx {
+                materials,
+                particles,
+                fidelity,
+                test,
+            };
+            self.pile_estimate(&ctx, &envs, &spans);
+            self.outlet_estimate(&ctx, &envs, &spans);
+        }
+        self.conditions = saved_c;
+        self.zips = saved_z;
+    }
+
+    fn pile_estimate(&mut self, ctx: &Ctx, envs: &[Env], spans: &IndexMap<&str, Span>) {
+        let tan = PLAUSIBLE_ANGLE_DEG.to_radians().tan();
+        for (rname, r) in &ctx.test.responses {
+            let Response::ReposeAngle { on } = r else {
+                continue;
+            };
+            let (Some(body), Some(&rspan), Some(&bspan)) = (
+                ctx.test.bodies.get(on),
+                spans.get(rname.as_str()),
+                spans.get(on.as_str()),
+            ) else {
+                continue;
+            };
+            for env in envs {
+                let at = |v: &Val| v.eval(&|_| None, &|c| env.get(c).copied());
+                let Some(radius) = plate_radius(body, &at) else {
+                    break;
+                };
+                let Some(pour) = ctx.pour(ctx.test.factories.values(), &at) else {
+                    break;
+                };
+                let d = pour.mean_d();
+                let bulk = pour.solid / HEAP_SOLID_FRACTION;
+                let full = PI * radius.powi(3) * tan / 3.0;
+                let h = if bulk >= full {
+                    radius * tan
+                } else {
+                    (3.0 * bulk * tan * tan / PI).cbrt()
+                };
+                if h >= MIN_PILE_DIAMETERS * d {
+                    continue;
+                }
+                let help = if radius * tan < MIN_PILE_DIAMETERS * d {
+                    format!(
+                        "a plate of radius {:.1} mm holds a pile at most {:.1} mm tall at \
+                         {PLAUSIBLE_ANGLE_DEG}°: make it at least {:.1} mm in radius",
+                        radius * 1e3,
+                        radius * tan * 1e3,
+                        MIN_PILE_DIAMETERS * d / tan * 1e3
+                    )
+                } else {
+                    // The bulk volume of a cone 4 d tall at the angle, as mass.
+                    let hn = MIN_PILE_DIAMETERS * d;
+                    let need = PI * hn.powi(3) / (3.0 * tan * tan) * HEAP_SOLID_FRACTION;
+                    format!(
+                        "pour at least {:.3} g (a cone {:.1} mm tall at {PLAUSIBLE_ANGLE_DEG}°)",
+                        need * pour.mass / pour.solid * 1e3,
+                        hn * 1e3
+                    )
+                };
+                self.err(
+                    Diagnostic::new(
+                        Code::PileTooSmall,
+                        rspan,
+                        format!(
+                            "the pile on `{on}` is predicted too small to measure: {:.1} mm, \
+                             {:.1} mean grain diameters (a flank needs {MIN_PILE_DIAMETERS}){}",
+                            h * 1e3,
+                            h / d,
+                            at_conditions(env)
+                        ),
+                    )
+                    .label(format!(
+                        "{:.3} g poured: {:.0} mm3 of heap at a solid fraction of \
+                         {HEAP_SOLID_FRACTION}, grains {:.2} mm across",
+                        pour.mass * 1e3,
+                        bulk * 1e9,
+                        d * 1e3
+                    ))
+                    .also(bspan, format!("a plate {:.1} mm in radius", radius * 1e3))
+                    .help(help),
+                );
+                break;
+            }
+        }
+    }
+
+    fn outlet_estimate(&mut self, ctx: &Ctx, envs: &[Env], spans: &IndexMap<&str, Span>) {
+        for (bname, body) in &ctx.test.bodies {
+            let BodyShape::Cone { bottom, .. } = &body.shape else {
+                continue;
+            };
+            let Some(&bspan) = spans.get(bname.as_str()) else {
+                continue;
+            };
+            // The feeds poured into this funnel's top.
+            let feeds: Vec<&Factory> = ctx
+                .test
+                .factories
+                .values()
+                .filter(|f| matches!(&f.region, Region::TopOf { body } if body == bname))
+                .collect();
+            if feeds.is_empty() {
+                continue;
+            }
+            for env in envs {
+                let at = |v: &Val| v.eval(&|_| None, &|c| env.get(c).copied());
+                let (Some(outlet), Some(pour), Some(t_max)) = (
+                    at(bottom),
+                    ctx.pour(feeds.iter().copied(), &at),
+                    at(&ctx.test.run.max_time),
+                ) else {
+                    break;
+                };
+                if !pour.spheres_only {
+                    break;
+                }
+                let d = pour.mean_d();
+                let rho_b = HEAP_SOLID_FRACTION * pour.mass / pour.solid;
+                let free = outlet - BEVERLOO_K * d;
+                let w = BEVERLOO_C * rho_b * 9.81f64.sqrt() * free.max(0.0).powf(2.5);
+                let (message, label) = if outlet < ARCHING_DIAMETERS * d {
+                    (
+                        format!(
+                            "the outlet of `{bname}` is {:.1} grain diameters wide: arches are \
+                             likely to block it{}",
+                            outlet / d,
+                            at_conditions(env)
+                        ),
+                        format!(
+                            "outlet {:.2} mm, grains {:.2} mm; a steady flow needs about \
+                             {ARCHING_DIAMETERS} diameters",
+                            outlet * 1e3,
+                            d * 1e3
+                        ),
+                    )
+                } else if pour.mass / w > t_max {
+                    (
+                        format!(
+                            "`{bname}` cannot empty before the run ends: {:.3} g at {:.2} g/s \
+                             takes {:.2} s, the run stops at {:.2} s{}",
+                            pour.mass * 1e3,
+                            w * 1e3,
+                            pour.mass / w,
+                            t_max,
+                            at_conditions(env)
+                        ),
+                        format!(
+                            "Beverloo: {BEVERLOO_C} ρb √g (D − {BEVERLOO_K} d)^2.5 with D = \
+                             {:.2} mm, d = {:.2} mm, ρb = {:.0} kg/m3",
+                            outlet * 1e3,
+                            d * 1e3,
+                            rho_b
+                        ),
+                    )
+                } else {
+                    continue;
+                };
+                self.err(
+                    Diagnostic::new(Code::OutletTooNarrow, bspan, message)
+                        .label(label)
+                        .help("widen the outlet (`bottom`), pour smaller grains, or give the run more time (`max`)"),
+                );
+                break;
+            }
+        }
+    }
+}
+
+struct Ctx<'a> {
+    materials: &'a IndexMap<String, Material>,
+    particles: &'a IndexMap<String, ParticleType>,
+    fidelity: Option<&'a Fidelity>,
+    test: &'a Test,
+}
+
+impl Ctx<'_> {
+    /// What `factories` pour at these condition values (`None`: a value is a parameter or
+    /// unknown, or nothing is poured).
+    fn pour<'f>(
+        &self,
+        factories: impl Iterator<Item = &'f Factory>,
+        at: &dyn Fn(&Val) -> Option<f64>,
+    ) -> Option<Pour> {
+        let mass_scale = self.fidelity.map_or(1.0, |f| f.mass_scale);
+        let mut p = Pour {
+            solid: 0.0,
+            mass: 0.0,
+            d_sum: 0.0,
+            count: 0.0,
+            spheres_only: true,
+        };
+        for f in factories {
+            for feed in &f.feeds {
+                let ty = self.particles.get(&feed.particle)?;
+                let rho = self.materials.get(&ty.material)?.density.fixed()?;
+                let k = at(&feed.scale)?
+                    * self
+                        .fidelity
+                        .map_or(1.0, |f| f.coarse_grain_for(&feed.particle));
+                let mass = at(&feed.mass)? * mass_scale;
+                // Number-mean sphere diameter and mean particle volume of the type.
+                let (d1, v1, spheres) = match &ty.shape {
+                    Shape::Sphere { radius } => {
+                        (2.0 * radius, 4.0 / 3.0 * PI * radius.powi(3), 1.0)
+                    }
+                    Shape::Cylinder {
+                        length,
+                        diameter,
+                        spheres,
+                    } => (
+                        *diameter,
+                        PI * diameter * diameter / 4.0 * length,
+                        f64::from(*spheres),
+                    ),
+                    Shape::Clump { spheres } => {
+                        let n = spheres.len().max(1) as f64;
+                        (
+                            2.0 * spheres.iter().map(|s| s.1).sum::<f64>() / n,
+                            spheres
+                                .iter()
+                                .map(|s| 4.0 / 3.0 * PI * s.1.powi(3))
+                                .fold(0.0, f64::max),
+                            n,
+                        )
+                    }
+                };
+                p.spheres_only &= matches!(ty.shape, Shape::Sphere { .. });
+                let (dm, vm) = if ty.sizes.is_empty() {
+                    (d1, v1)
+                } else {
+                    (
+                        d1 * ty.sizes.iter().map(|c| c.number * c.scale).sum::<f64>(),
+                        v1 * ty
+                            .sizes
+                            .iter()
+                            .map(|c| c.number * c.scale.powi(3))
+                            .sum::<f64>(),
+                    )
+                };
+                let (dm, vm) = (dm * k, vm * k.powi(3));
+                let count = mass / (rho * vm) * spheres;
+                p.solid += mass / rho;
+                p.mass += mass;
+                p.d_sum += count * dm;
+                p.count += count;
+            }
+        }
+        (p.count > 0.0 && p.solid > 0.0).then_some(p)
+    }
+}
+
+/// The radius of the flat floor a pile forms on: a cylinder's, or half a box's narrower
+/// side (`None` for other bodies).
+fn plate_radius(b: &Body, at: &dyn Fn(&Val) -> Option<f64>) -> Option<f64> {
+    match &b.shape {
+        BodyShape::Cylinder { diameter, .. } => Some(at(diameter)? / 2.0),
+        BodyShape::Box { size, .. } => Some(at(&size[0])?.min(at(&size[1])?) / 2.0),
+        _ => None,
+    }
+}
+
+fn at_conditions(env: &Env) -> String {
+    if env.is_empty() {
+        return String::new();
+    }
+    format!(
+        " (at {}, SI)",
+        env.iter()
+            .map(|(n, v)| format!("{n} = {}", super::trim_number(*v)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
+}
