@@ -5,6 +5,7 @@ use super::{Bounds, Checker, Refs};
 use crate::diagnostics::{did_you_mean, Code, Diagnostic};
 use crate::span::Span;
 use crate::syntax::ast::{self, Item, ValueKind};
+use crate::syntax::vocabulary::{words, Place};
 use crate::units::{parse_unit, Dim};
 use indexmap::IndexMap;
 
@@ -354,8 +355,8 @@ impl Checker<'_> {
                     let ValueKind::Call(d) = &a.value.kind else {
                         return None;
                     };
-                    super::sizes::DISTRIBUTIONS
-                        .contains(&d.name.name.as_str())
+                    words(Place::Distribution)
+                        .any(|w| w == d.name.name)
                         .then_some((k, d))
                 });
                 if let Some((key, d)) = dist {

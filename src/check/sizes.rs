@@ -7,10 +7,6 @@ use crate::diagnostics::{Code, Diagnostic};
 use crate::syntax::ast::{self, ValueKind};
 use crate::units::{parse_unit, Dim};
 
-/// The calls that are size distributions.
-pub(crate) const DISTRIBUTIONS: &[&str] =
-    &["discrete", "normal", "lognormal", "rosin_rammler", "sieve"];
-
 /// Classes a continuous distribution is cut into by default.
 const DEFAULT_CLASSES: u32 = 10;
 

@@ -7,6 +7,7 @@ use super::{Bounds, Checker, Refs};
 use crate::diagnostics::{did_you_mean, Code, Diagnostic};
 use crate::span::Span;
 use crate::syntax::ast::{self, Item, TestItem, ValueKind};
+use crate::syntax::vocabulary::{words, Place};
 use crate::units::Dim;
 use indexmap::IndexMap;
 
@@ -890,9 +891,10 @@ impl Checker<'_> {
                     format!("unknown body shape `{other}`"),
                 )
                 .label("not a body shape");
-                d = match did_you_mean(other, ["plane", "box", "cylinder", "cone", "mesh"]) {
+                let shapes: Vec<&str> = words(Place::BodyShape).collect();
+                d = match did_you_mean(other, shapes.iter().copied()) {
                     Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help("body shapes: plane, box, cylinder, cone, mesh"),
+                    None => d.help(format!("body shapes: {}", shapes.join(", "))),
                 };
                 self.err(d);
                 None
@@ -1740,21 +1742,14 @@ impl Checker<'_> {
                 Some(Response::KineticEnergy)
             }
             other => {
-                let names = [
-                    "repose_angle",
-                    "pile_height",
-                    "mass_in",
-                    "bulk_density",
-                    "discharge_rate",
-                    "kinetic_energy",
-                ];
+                let names: Vec<&str> = words(Place::Response).collect();
                 let mut d = Diagnostic::new(
                     Code::UnknownName,
                     call.name.span,
                     format!("unknown response function `{other}`"),
                 )
                 .label("not a response");
-                d = match did_you_mean(other, names) {
+                d = match did_you_mean(other, names.iter().copied()) {
                     Some(s) => d.help(format!("did you mean `{s}`?")),
                     None => d.help(format!("responses: {}", names.join(", "))),
                 };

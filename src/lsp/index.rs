@@ -337,16 +337,11 @@ pub fn keyword_doc(word: &str) -> Option<&'static str> {
         "measure" => "`measure TEST.RESPONSE = VALUE [± SD] [(n N)]` or `from \"file.csv\"`: what the real test measured",
         "design" => "`design { screen ..  climb ..  surface ..  optimise ..  verify .. }`: the sequence of experimental designs",
         "default" => "`interaction default { ... }`: the constants of every pair of materials not named",
-        "body" => "`body NAME shape(...) { material M  at (x, y, z) mm }`: a wall or container of the test",
-        "factory" => "`factory NAME { region ..  feed PARTICLE(mass .., rate ..) }`: where and how particles are created",
-        "run" => "`run { timestep ..  end .. }`: how long and with what time step the test is simulated",
-        "response" => "`response NAME = function(...)`: a quantity measured on the simulated test",
-        "condition" => "`condition NAME in [v1, v2, ...]`: a test setting varied between measurements",
         "fixed" => "`fixed V`: hold a parameter at this value instead of calibrating it",
         "in" => "`in LOW .. HIGH`: a parameter's range (or a condition's list of values)",
         "at" => "`at (condition value, ...)`: the conditions a measurement was taken at",
         "from" => "`from \"file.csv\"`: measurements read from a table beside the spec",
-        _ => return None,
+        w => return crate::syntax::vocabulary::doc(w),
     })
 }
 
@@ -379,6 +374,8 @@ pub enum Context {
     Item,
     /// A new item of a test (`body`, `factory`, ...).
     TestItem,
+    /// A property in a body's block (`material`, `rough`, ...).
+    BodyProperty,
     /// A unit after a number.
     Unit,
     /// A name of something defined.
@@ -426,6 +423,7 @@ pub fn completion_context(text: &str, offset: usize) -> Context {
     match stack.as_slice() {
         [] => Context::Item,
         [only] if only == "test" => Context::TestItem,
+        [test, body] if test == "test" && body == "body" => Context::BodyProperty,
         _ => Context::Name,
     }
 }

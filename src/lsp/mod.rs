@@ -19,6 +19,7 @@ use crate::check::{self, Files, NoFiles};
 use crate::cli::check::DiskFiles;
 use crate::diagnostics::Severity;
 use crate::span::{LineIndex, Span};
+use crate::syntax::vocabulary::{doc, words, Place};
 use crate::syntax::{self, ast};
 use index::{Context, DefKind, Index};
 use lsp_server::{Connection, ErrorCode, Message, Notification, Request, Response};
@@ -604,9 +605,15 @@ fn completion(text: &str, pos: lt::Position) -> Vec<lt::CompletionItem> {
     };
     match index::completion_context(text, offset) {
         Context::Item => syntax::ITEM_KEYWORDS.iter().map(keyword).collect(),
-        Context::TestItem => ["body", "factory", "run", "response", "condition"]
+        Context::TestItem => words(Place::TestItem)
+            .collect::<Vec<_>>()
             .iter()
             .map(keyword)
+            .collect(),
+        Context::BodyProperty => words(Place::BodyProperty)
+            .collect::<Vec<_>>()
+            .iter()
+            .map(|k| item(k, lt::CompletionItemKind::PROPERTY, doc(k).unwrap_or("")))
             .collect(),
         Context::Unit => index::unit_completions()
             .into_iter()
@@ -832,6 +839,44 @@ fn symbols(text: &str) -> Vec<lt::DocumentSymbol> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn labels(text: &str, line: u32, character: u32) -> Vec<(String, String)> {
+        completion(text, lt::Position { line, character })
+            .into_iter()
+            .map(|i| (i.label, i.detail.unwrap_or_default()))
+            .collect()
+    }
+
+    #[test]
+    fn completion_and_hover_know_the_vocabulary() {
+        let test = "test t {\n  co";
+        let items = labels(test, 1, 4);
+        assert!(
+            items
+                .iter()
+                .any(|(l, d)| l == "conditions" && d.contains("zip")),
+            "{items:?}"
+        );
+        let body = "test t {\n  body b cylinder(diameter 1 mm, height 1 mm) {\n    ro";
+        let items = labels(body, 2, 6);
+        assert!(
+            items
+                .iter()
+                .any(|(l, d)| l == "rough" && d.contains("fixed")),
+            "{items:?}"
+        );
+        assert!(!items.iter().any(|(l, _)| l == "factory"), "{items:?}");
+        for w in [
+            "rough",
+            "spheres",
+            "discrete",
+            "sieve",
+            "sqrt",
+            "repose_angle",
+        ] {
+            assert!(index::keyword_doc(w).is_some(), "no hover for `{w}`");
+        }
+    }
 
     #[test]
     fn a_panicking_handler_becomes_an_error() {

@@ -3,6 +3,7 @@
 
 pub mod ast;
 pub mod format;
+pub mod vocabulary;
 
 use crate::diagnostics::{did_you_mean, Code, Diagnostic, Diagnostics};
 use crate::span::Span;
