@@ -5,6 +5,7 @@
 mod design;
 mod items;
 mod liggghts;
+pub mod preflight;
 mod sizes;
 pub mod spec;
 mod tests;
@@ -135,6 +136,13 @@ impl Bounds {
         lo: 0.0,
         lo_open: true,
         hi: 1.0,
+        hi_open: false,
+    };
+    /// A rough layer's coverage: (0, 0.5], below the jamming limit of random discs.
+    pub const COVERAGE: Bounds = Bounds {
+        lo: 0.0,
+        lo_open: true,
+        hi: 0.5,
         hi_open: false,
     };
     pub const AT_LEAST_ONE: Bounds = Bounds {
@@ -300,6 +308,19 @@ impl<'a> Checker<'a> {
         let measurements = self.measurements(file, &tests);
         let design = self.design(file, &parameters, &measurements, &tests);
         self.liggghts_limits(file, &tests, &particles, contact.as_ref());
+        if !self
+            .diags
+            .iter()
+            .any(|d| d.code.severity() == crate::diagnostics::Severity::Error)
+        {
+            self.preflight(
+                file,
+                &materials,
+                &particles,
+                fidelities.get(&study.fidelity),
+                &tests,
+            );
+        }
         let fid_name = study.fidelity.clone();
         if !fidelities.contains_key(&fid_name) {
             return None;

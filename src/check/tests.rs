@@ -7,6 +7,7 @@ use super::{Bounds, Checker, Refs};
 use crate::diagnostics::{did_you_mean, Code, Diagnostic};
 use crate::span::Span;
 use crate::syntax::ast::{self, Item, TestItem, ValueKind};
+use crate::syntax::vocabulary::{words, Place};
 use crate::units::Dim;
 use indexmap::IndexMap;
 
@@ -555,11 +556,20 @@ impl Checker<'_> {
             _ => (Dim::NONE, String::new()),
         };
         let mut out = Vec::new();
+        // The values so far by their total order: a value within the tolerance of some
+        // earlier one is within it of its nearest neighbour below or above (O(n log n):
+        // a list of 340 000 values checks in well under a second).
+        let mut sorted: std::collections::BTreeMap<i64, f64> = std::collections::BTreeMap::new();
+        let key = |x: f64| {
+            let b = x.to_bits() as i64;
+            b ^ ((((b >> 63) as u64) >> 1) as i64)
+        };
         for v in values {
             let x = self.literal(v, dim, &format!("condition `{}`", name.name))?;
-            if out
-                .iter()
-                .any(|y: &f64| (y - x).abs() <= 1e-12 * x.abs().max(1e-300))
+            let k = key(x);
+            let near = |y: &f64| (y - x).abs() <= 1e-12 * x.abs().max(1e-300);
+            if sorted.range(..k).next_back().is_some_and(|(_, y)| near(y))
+                || sorted.range(k..).next().is_some_and(|(_, y)| near(y))
             {
                 self.err(
                     Diagnostic::new(
@@ -572,6 +582,7 @@ impl Checker<'_> {
                 );
                 return None;
             }
+            sorted.insert(k, x);
             out.push(x);
         }
         Some(Condition {
@@ -890,9 +901,10 @@ impl Checker<'_> {
                     format!("unknown body shape `{other}`"),
                 )
                 .label("not a body shape");
-                d = match did_you_mean(other, ["plane", "box", "cylinder", "cone", "mesh"]) {
+                let shapes: Vec<&str> = words(Place::BodyShape).collect();
+                d = match did_you_mean(other, shapes.iter().copied()) {
                     Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help("body shapes: plane, box, cylinder, cone, mesh"),
+                    None => d.help(format!("body shapes: {}", shapes.join(", "))),
                 };
                 self.err(d);
                 None
@@ -904,7 +916,7 @@ impl Checker<'_> {
         };
         let props = self.props(
             block.unwrap_or(&empty),
-            &["material", "at", "motion*"],
+            &["material", "at", "motion*", "rough"],
             &what,
         );
         let material = match props.get("material") {
@@ -932,11 +944,116 @@ impl Checker<'_> {
                 motion.push(m);
             }
         }
+        let rough = match (props.get("rough"), &body_shape) {
+            (Some(p), Some(shape)) => Some(self.rough(&p.value, shape)?),
+            _ => None,
+        };
         Some(Body {
             shape: body_shape?,
             material: material?,
             position: position?,
             motion,
+            rough,
+        })
+    }
+
+    /// `rough spheres(radius R, coverage C, seed S, face top|bottom)`: a layer of fixed
+    /// spheres on a flat face of `shape` (a cylinder's cap, a box's floor or closed lid).
+    fn rough(&mut self, v: &ast::Value, shape: &BodyShape) -> Option<Rough> {
+        let example = "write `rough spheres(radius 1 mm, coverage 50 %, seed 1)`";
+        let call = match &v.kind {
+            ValueKind::Call(c) if c.name.name == "spheres" => c,
+            _ => {
+                self.err(
+                    Diagnostic::new(
+                        Code::WrongValue,
+                        v.span,
+                        "a rough surface is `spheres(...)`",
+                    )
+                    .label("not a layer of spheres")
+                    .help(example),
+                );
+                return None;
+            }
+        };
+        self.args_only(call, &["radius", "coverage", "seed", "face"], "spheres");
+        let radius = self.arg(call, "radius", "spheres", "1 mm").and_then(|a| {
+            self.bounded(
+                &a.value,
+                Dim::LENGTH,
+                Bounds::POSITIVE,
+                "fixed sphere radius",
+            )
+        });
+        let coverage = self
+            .arg(call, "coverage", "spheres", "50 %")
+            .and_then(|a| self.bounded(&a.value, Dim::NONE, Bounds::COVERAGE, "coverage"));
+        let seed = match call.named("seed") {
+            Some(a) => self.count(&a.value, 0, "seed").map(u64::from),
+            None => Some(0),
+        };
+        // The faces the shape has: (top, bottom).
+        let (top, bottom) = match shape {
+            BodyShape::Cylinder { capped, .. } => (
+                matches!(capped, Caps::Top | Caps::Both),
+                matches!(capped, Caps::Bottom | Caps::Both),
+            ),
+            BodyShape::Box { open_top, .. } => (!open_top, true),
+            _ => (false, false),
+        };
+        if !(top || bottom) {
+            self.err(
+                Diagnostic::new(
+                    Code::WrongValue,
+                    v.span,
+                    "only a cylinder's cap or a box's floor or lid can be rough",
+                )
+                .label("no flat face here")
+                .help("put the rough layer on a `cylinder(...)` or `box(...)` with a cap"),
+            );
+            return None;
+        }
+        let face = match call.named("face") {
+            None if bottom => Some(Face::Bottom),
+            None => Some(Face::Top),
+            Some(a) => match a.value.as_ident().map(|i| i.name.as_str()) {
+                Some("top") if top => Some(Face::Top),
+                Some("bottom") if bottom => Some(Face::Bottom),
+                Some(f @ ("top" | "bottom")) => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            a.value.span,
+                            format!("the body has no {f} face"),
+                        )
+                        .label("no such face")
+                        .help(if top {
+                            "write `face top`, or give the cylinder `capped both`"
+                        } else {
+                            "write `face bottom`, or close the top (`capped both`, `open_top no`)"
+                        }),
+                    );
+                    None
+                }
+                _ => {
+                    self.err(
+                        Diagnostic::new(
+                            Code::WrongValue,
+                            a.value.span,
+                            "`face` takes top or bottom",
+                        )
+                        .label("not a face")
+                        .help("write `face top`"),
+                    );
+                    None
+                }
+            },
+        };
+        Some(Rough {
+            radius: radius?,
+            coverage: coverage?,
+            seed: seed?,
+            face: face?,
         })
     }
 
@@ -1635,21 +1752,14 @@ impl Checker<'_> {
                 Some(Response::KineticEnergy)
             }
             other => {
-                let names = [
-                    "repose_angle",
-                    "pile_height",
-                    "mass_in",
-                    "bulk_density",
-                    "discharge_rate",
-                    "kinetic_energy",
-                ];
+                let names: Vec<&str> = words(Place::Response).collect();
                 let mut d = Diagnostic::new(
                     Code::UnknownName,
                     call.name.span,
                     format!("unknown response function `{other}`"),
                 )
                 .label("not a response");
-                d = match did_you_mean(other, names) {
+                d = match did_you_mean(other, names.iter().copied()) {
                     Some(s) => d.help(format!("did you mean `{s}`?")),
                     None => d.help(format!("responses: {}", names.join(", "))),
                 };
