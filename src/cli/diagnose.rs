@@ -146,7 +146,13 @@ fn human(spec: &crate::check::Spec, d: &diagnose::Diagnosis, plot: &str, wall: f
             c.parameter,
             c.misfit_before,
             c.misfit_after,
-            if c.removes_misfit { "  removes the misfit" } else { "" },
+            if c.removes_misfit {
+                "  removes the misfit"
+            } else if !c.converged {
+                "  (refit not converged)"
+            } else {
+                ""
+            },
             c.explanation,
             "FILE",
             i + 1

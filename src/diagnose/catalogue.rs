@@ -39,6 +39,9 @@ pub struct Knob {
     pub unit: &'static str,
     pub low: f64,
     pub high: f64,
+    /// The value at which `build` gives the spec unchanged (the effect off), when the
+    /// range holds one: a fit of the knob may then warm-start from the spec's runs.
+    pub off: Option<f64>,
     pub build: Build,
 }
 
@@ -358,6 +361,7 @@ fn elongation(spec: &Spec) -> Result<Applied, String> {
             unit: "",
             low: ASPECT.0,
             high: ASPECT.1,
+            off: None,
             build: elongate,
         }),
         spec: s,
@@ -367,50 +371,77 @@ fn elongation(spec: &Spec) -> Result<Applied, String> {
     })
 }
 
-/// Relative size spreads the polydispersity probe fits over: half the mass at (1 − w) d,
-/// half at (1 + w) d.
-pub const SPREAD: (f64, f64) = (0.05, 0.4);
+/// Relative size spreads the polydispersity probe fits over: w = 0 is the spec's one size.
+pub const SPREAD: (f64, f64) = (0.0, 0.4);
 
-/// Every feed split into two halves at (1 ∓ w) of its scale.
+/// Spreads below this are the one size (three classes would coincide).
+const SPREAD_MIN: f64 = 1e-3;
+
+/// Every sphere type given a size distribution of relative spread `w` about its
+/// diameter d: three classes at (1 − w) d, d and (1 + w) d holding ¼, ½ and ¼ of the mass
+/// (mass-weighted mean d, sd w·d/√2), written as a `discrete(...)` size distribution.
 fn spread(spec: &Spec, w: f64) -> Result<(Spec, Vec<String>), String> {
     let mut s = spec.clone();
     let mut lines = Vec::new();
-    for (tname, t) in s.tests.iter_mut() {
-        for (fname, f) in t.factories.iter_mut() {
-            let mut feeds = Vec::new();
-            for feed in &f.feeds {
-                let (Some(m), Some(r), Some(k)) =
-                    (feed.mass.fixed(), feed.rate.fixed(), feed.scale.fixed())
-                else {
-                    return Err(format!(
-                        "test `{tname}`: a feed's mass, rate or scale is a condition, and the language has no arithmetic to split it into size fractions"
-                    ));
-                };
-                for f in [1.0 - w, 1.0 + w] {
-                    let mut g = feed.clone();
-                    g.mass = Val::Fixed(m / 2.0);
-                    g.rate = Val::Fixed(r / 2.0);
-                    g.scale = Val::Fixed(k * f);
-                    lines.push(format!(
-                        "feed {}(mass {} g, rate {} g/s, scale {})   # in test {tname}, factory {fname}",
-                        g.particle,
-                        num(m / 2.0 * 1e3),
-                        num(r / 2.0 * 1e3),
-                        num((k * f * 1e6).round() / 1e6)
-                    ));
-                    feeds.push(g);
-                }
-            }
-            f.feeds = feeds;
+    for (name, p) in s.particles.iter_mut() {
+        let Shape::Sphere { radius } = p.shape else {
+            continue;
+        };
+        let d = 2.0 * radius;
+        if w < SPREAD_MIN {
+            lines.push(format!(
+                "particle {name} {{ material {}  shape sphere(diameter {} mm) }}",
+                p.material,
+                mm(d)
+            ));
+            continue;
         }
+        let sizes = [(1.0 - w) * d, d, (1.0 + w) * d];
+        let mass = [0.25, 0.5, 0.25];
+        // number ∝ mass / size³, relative to the smallest class (as the checker lowers it)
+        let n: Vec<f64> = sizes
+            .iter()
+            .zip(mass)
+            .map(|(x, m)| m / (x / sizes[0]).powi(3))
+            .collect();
+        let total: f64 = n.iter().sum();
+        p.shape = Shape::Sphere {
+            radius: sizes[0] / 2.0,
+        };
+        p.sizes = sizes
+            .iter()
+            .zip(mass.iter().zip(&n))
+            .map(|(x, (m, k))| crate::check::SizeClass {
+                scale: x / sizes[0],
+                number: k / total,
+                mass: *m,
+            })
+            .collect();
+        lines.push(format!(
+            "particle {name} {{ material {}  shape sphere(diameter discrete(sizes [{} mm, {} mm, {} mm], mass [1, 2, 1])) }}",
+            p.material,
+            mm(sizes[0]),
+            mm(sizes[1]),
+            mm(sizes[2])
+        ));
     }
     if lines.is_empty() {
-        return Err("no feed".into());
+        return Err("no sphere particle".into());
     }
     Ok((s, lines))
 }
 
 fn polydispersity(spec: &Spec) -> Result<Applied, String> {
+    if spec.particles.values().any(|p| !p.sizes.is_empty()) {
+        return Err("the particles have a size distribution already".into());
+    }
+    if !spec
+        .particles
+        .values()
+        .any(|p| matches!(p.shape, Shape::Sphere { .. }))
+    {
+        return Err("no particle is a sphere (a size distribution needs spheres)".into());
+    }
     let (s, lines) = spread(spec, 0.2)?;
     Ok(Applied {
         effect: "polydispersity",
@@ -421,11 +452,12 @@ fn polydispersity(spec: &Spec) -> Result<Applied, String> {
             unit: "",
             low: SPREAD.0,
             high: SPREAD.1,
+            off: Some(0.0),
             build: spread,
         }),
         spec: s,
         spec_lines: lines,
-        physics: "size polydispersity: small grains fill the gaps between large ones, so the packing is denser and heaps flatter or steeper depending on segregation",
+        physics: "size polydispersity: a spread of sizes about the nominal one (small grains fill the gaps between large ones, the packing is denser, the heap's slope and its grain count per mass change)",
         size_dependent: false,
     })
 }
@@ -497,4 +529,57 @@ pub fn candidates(spec: &Spec) -> (Vec<Applied>, Vec<Skipped>) {
         }
     }
     (applied, skipped)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::check::{check, NoFiles};
+
+    const SPEC: &str = "study \"s\" { seed 1 }
+material sand  { density 2650 kg/m3  poisson 0.25  shear_modulus 0.5 MPa }
+particle grain { material sand  shape sphere(diameter 3 mm) }
+contact hertz_mindlin
+interaction sand ~ sand { restitution 0.3  static_friction 0.5 }
+test heap {
+  body table plane() { material sand }
+  factory pour {
+    region cylinder(at (0, 0, 20 mm), diameter 8 mm, height 8 mm)
+    feed grain(mass 2.5 g, rate 12.5 g/s)
+  }
+  run { end time(0.1 s) }
+  response height = pile_height()
+}
+";
+
+    /// The polydispersity probe's spec at a spread equals what the checker makes of the
+    /// lines it prints (the same classes to 1e-12), and a spread of 0 is the spec itself.
+    #[test]
+    fn the_size_spread_is_the_checked_distribution_of_its_lines() {
+        let (spec, d) = check(SPEC, &NoFiles);
+        let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
+        let (built, lines) = spread(&spec, 0.25).unwrap();
+        assert_eq!(lines.len(), 1);
+        let text = SPEC.replace(
+            "particle grain { material sand  shape sphere(diameter 3 mm) }",
+            &lines[0],
+        );
+        let (checked, d) = check(&text, &NoFiles);
+        let checked = checked.unwrap_or_else(|| panic!("{}: {d:?}", lines[0]));
+        let (a, b) = (&built.particles["grain"], &checked.particles["grain"]);
+        match (&a.shape, &b.shape) {
+            (Shape::Sphere { radius: r }, Shape::Sphere { radius: q }) => {
+                assert!((r - q).abs() < 1e-15, "{r} vs {q}")
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(a.sizes.len(), 3);
+        for (x, y) in a.sizes.iter().zip(&b.sizes) {
+            for (u, v) in [(x.scale, y.scale), (x.number, y.number), (x.mass, y.mass)] {
+                assert!((u - v).abs() < 1e-12, "{x:?} vs {y:?}");
+            }
+        }
+        let (off, _) = spread(&spec, 0.0).unwrap();
+        assert_eq!(off.particles, spec.particles);
+    }
 }

@@ -88,6 +88,11 @@ pub struct Candidate {
     pub p_value_after: f64,
     /// The misfit is significant before and not after, and the fall exceeds [`SAME_CHI2`].
     pub removes_misfit: bool,
+    /// The refit settled the question (verified, decided, or a local search); when not,
+    /// `misfit_after` is an upper bound of what the effect can do.
+    pub converged: bool,
+    /// How the refit ended, one sentence.
+    pub refit: String,
     /// The point of the refit (SI), the candidate's parameter included.
     pub point: IndexMap<String, f64>,
     /// The fitted size of a shape or size effect (aspect ratio, size spread), when it has one.
@@ -115,6 +120,9 @@ pub struct Diagnosis {
     /// Effects whose refits explain the data equally well (within [`SAME_CHI2`] of the
     /// best), when there are two or more.
     pub indistinguishable: Vec<String>,
+    /// Candidates whose refit did not converge (and did not fail) and did not remove the
+    /// misfit: not excluded by the data.
+    pub undecided: Vec<String>,
     /// Re-calibrated parameters the measurements leave loose.
     pub flat: Vec<Flat>,
     /// The measurement that would tell the indistinguishable effects (or the ends of a
@@ -221,7 +229,7 @@ pub fn diagnose(
         let (c, evals, r) = probe(
             spec,
             &a,
-            b,
+            &re,
             &free,
             sim,
             search.as_ref(),
@@ -254,6 +262,18 @@ pub fn diagnose(
     } else {
         Vec::new()
     };
+    // Unconverged refits that did not remove the misfit: their misfit is an upper bound,
+    // so the effect is not excluded.
+    let undecided: Vec<String> = candidates
+        .iter()
+        .filter(|c| {
+            c.spec.is_some()
+                && !c.converged
+                && !c.removes_misfit
+                && !indistinguishable.contains(&c.effect)
+        })
+        .map(|c| c.effect.clone())
+        .collect();
     let evidence = format!(
         "re-fitting {} against all {} measurements leaves χ² = {:.2} on ν = {} (χ²/ν = {:.2}, P(χ² ≥ this | the model is right) = {:.2e}); {}",
         if free.is_empty() { "no parameter (none free)".to_string() } else { free.join(", ") },
@@ -292,6 +312,14 @@ pub fn diagnose(
         format!(
             "model-form error; {} explains it (χ² {:.2} → {:.2})",
             removing[0].effect, b.chi2, removing[0].misfit_after
+        )
+    };
+    let verdict = if undecided.is_empty() {
+        verdict
+    } else {
+        format!(
+            "{verdict}; not excluded: {} (the refit did not converge, its misfit is an upper bound)",
+            undecided.join(", ")
         )
     };
     let model_form = ModelForm {
@@ -354,6 +382,7 @@ pub fn diagnose(
         skipped,
         verdict,
         indistinguishable,
+        undecided,
         flat,
         recommendation,
         evaluations,
@@ -372,14 +401,18 @@ pub fn in_unit(spec: &Spec, name: &str, x: f64) -> String {
     }
 }
 
-/// One candidate: its size scanned (a new parameter, or a knob the spec is rebuilt for),
-/// then the existing free parameters and the new one re-fitted from the best scanned
-/// point. Returns the candidate, the parameter points simulated and the runs asked for.
+/// One candidate. With the calibrator (a global search): its new parameter, or its knob
+/// as one more coded dimension, fitted with the existing free parameters, warm-started
+/// from the re-calibration's runs when the effect has an "off" value (at it the candidate
+/// *is* the re-calibrated model, so those runs are its runs too). With a local search:
+/// its size scanned first (the spec rebuilt at each knob value), then the local refit
+/// from the best scanned point. Returns the candidate, the parameter points simulated and
+/// the runs asked for.
 #[allow(clippy::too_many_arguments)]
 fn probe(
     spec: &Spec,
     a: &catalogue::Applied,
-    b: &Comparison,
+    re: &Refit,
     free: &[String],
     sim: &Sim,
     search: &dyn Search,
@@ -387,6 +420,7 @@ fn probe(
     noise: &[compare::Noise],
     size_trend: bool,
 ) -> (Candidate, usize, usize) {
+    let b = &re.best;
     let mut evaluations = 0;
     let per_point = compare::plan_runs(
         spec,
@@ -403,7 +437,8 @@ fn probe(
             .ok()
             .map(|sims| compare::summarise_with(s, q, &sims, 0, Some(noise)).chi2)
     };
-    if let Some((name, v)) = a.new_parameter.as_ref().filter(|_| !search.global()) {
+    let global = search.global();
+    if let Some((name, v)) = a.new_parameter.as_ref().filter(|_| !global) {
         // The effect's size is unknown and its response may be far from linear: scan
         // its range before the local refit, and start from the best scanned value.
         start.insert(name.clone(), *v);
@@ -424,11 +459,15 @@ fn probe(
             start.insert(name.clone(), best.1);
         }
     }
+    // the coded position of the effect's "off" value in its new dimension, when it has one
+    let mut off: Option<f64> = None;
     if let Some((name, v)) = &a.new_parameter {
         start.entry(name.clone()).or_insert(*v);
         cfree.push(name.clone());
+        let p = &a.spec.parameters[name];
+        off = Some(((v - p.low) / (p.high - p.low)).clamp(0.0, 1.0));
     }
-    if let Some(k) = &a.knob {
+    if let (Some(k), false) = (&a.knob, global) {
         // Scan the knob (the spec rebuilt at each value), then one parabolic step
         // through the three best values.
         let mut tried: Vec<(f64, f64, Spec, Vec<String>)> = Vec::new();
@@ -471,21 +510,77 @@ fn probe(
         nu_after: b.nu,
         p_value_after: b.p_value,
         removes_misfit: false,
+        converged: false,
+        refit: "failed".into(),
         point: start,
         knob: None,
         explanation: format!("{}; the probe failed: {e}", a.physics),
         spec_lines: a.spec_lines.clone(),
         spec: None,
     };
-    let fit = match recalibrate::refit(&cspec, &start, &cfree, sim, search, label, Some(noise)) {
+    let fitted_knob = a.knob.as_ref().filter(|_| global);
+    if let Some(k) = fitted_knob {
+        off = k
+            .off
+            .map(|x| ((x - k.low) / (k.high - k.low)).clamp(0.0, 1.0));
+    }
+    // The warm start: the re-calibration's runs (and its plan means at its best point)
+    // are the candidate's at its off value.
+    let warm = off.filter(|_| global).map(|c| recalibrate::Warm {
+        runs: re
+            .singles
+            .iter()
+            .map(|(u, v)| {
+                let mut w = u.clone();
+                w.push(c);
+                (w, v.clone())
+            })
+            .collect(),
+        start: Some(
+            b.rows
+                .iter()
+                .map(|r| compare::Simulated {
+                    mean: r.simulated,
+                    sd: r.simulated_sd,
+                    replicates: r.replicates,
+                })
+                .collect(),
+        ),
+    });
+    // a knob's fit rebuilds the spec the probe was made from
+    let fit_spec = if fitted_knob.is_some() { spec } else { &cspec };
+    let extra = recalibrate::Extra {
+        knob: fitted_knob,
+        warm: warm.as_ref(),
+    };
+    let fit = match recalibrate::refit_with(
+        fit_spec,
+        &start,
+        &cfree,
+        sim,
+        search,
+        label,
+        Some(noise),
+        extra,
+    ) {
         Ok(f) => f,
         Err(e) => return (failed(e, start), evaluations, evaluations * per_point),
     };
+    if let (Some(k), Some(x)) = (fitted_knob, fit.knob) {
+        match (k.build)(spec, x) {
+            Ok((s, l)) => {
+                cspec = s;
+                lines = l;
+                knob = Some((k.name.to_string(), x));
+            }
+            Err(e) => return (failed(e, start), evaluations, evaluations * per_point),
+        }
+    }
     let runs = evaluations * per_point + fit.runs;
     evaluations += fit.evaluations;
     let after = &fit.best;
-    // the knob is fitted too: one more parameter against the data
-    let (nu_after, p_after) = if knob.is_some() {
+    // a knob scanned outside the fit is fitted too: one more parameter against the data
+    let (nu_after, p_after) = if knob.is_some() && fitted_knob.is_none() {
         let nu = after.nu.saturating_sub(1).max(1);
         (nu, compare::chi2_upper_p(after.chi2, nu as f64))
     } else {
@@ -513,12 +608,18 @@ fn probe(
         }
         _ => String::new(),
     };
+    let converged = fit.convergence.settled();
     let change = if after.chi2 < b.chi2 - SAME_CHI2 {
         format!(
             "χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed)",
             b.chi2,
             after.chi2,
             100.0 * (1.0 - after.chi2 / b.chi2.max(1e-300))
+        )
+    } else if !converged {
+        format!(
+            "χ² {:.2} → {:.2}: no significant change yet, and the refit did not converge: undecided",
+            b.chi2, after.chi2
         )
     } else {
         format!(
@@ -528,11 +629,12 @@ fn probe(
     };
     let mut explanation =
         format!(
-        "{}. Added{value} with {} re-fitted: {change}; χ²/ν = {:.2} on ν = {nu_after}, p = {:.2e}",
+        "{}. Added{value} with {} re-fitted: {change}; χ²/ν = {:.2} on ν = {nu_after}, p = {:.2e}; refit {}",
         a.physics,
         if free.is_empty() { "nothing else".to_string() } else { free.join(", ") },
         after.chi2 / nu_after as f64,
-        p_after
+        p_after,
+        fit.convergence.sentence()
     );
     if a.size_dependent && size_trend {
         explanation.push_str("; it matches the residual trend with particle size");
@@ -547,6 +649,8 @@ fn probe(
             nu_after,
             p_value_after: p_after,
             removes_misfit,
+            converged,
+            refit: fit.convergence.sentence(),
             point: after.point.clone(),
             knob,
             explanation,

@@ -10,6 +10,7 @@
 //! Levenberg–Marquardt with forward finite differences, until the misfit stops falling.
 //! Anything that proposes coded points and reads back z can take its place.
 
+use super::catalogue::Knob;
 use super::compare::{self, Comparison, Noise, Simulated};
 use super::Sim;
 use crate::check::Spec;
@@ -41,6 +42,82 @@ pub struct Refit {
     /// Simulations asked for: every measured condition's runs at each point, the
     /// replicate plan's at mean-of-replicates points.
     pub runs: usize,
+    /// Whether the search settled the question, and how ([`Convergence`]).
+    pub convergence: Convergence,
+    /// The knob's fitted value (the last coded dimension), when the fit had one.
+    pub knob: Option<f64>,
+    /// Every single run the search made: coded point (this fit's dimensions) and each
+    /// measurement's value in units of its σ; a later fit of the same model warm-starts
+    /// from them ([`Warm`]).
+    #[serde(skip)]
+    pub singles: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+/// How a refit ended.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum Convergence {
+    /// The calibrator verified a point: its replicate runs meet every measurement.
+    Verified { runs: usize },
+    /// Not verified, but decided: the final surrogates give no point of the box a real
+    /// chance (pass probability below [`DECIDED_P`] at their best compromise, no part
+    /// of the box in the solution set).
+    Decided { runs: usize, probability: f64 },
+    /// The budget (extensions included) ran out while the surrogates still expected a
+    /// point to meet the measurements: the misfit found is an upper bound.
+    Unconverged { runs: usize, probability: f64 },
+    /// A local search (scan + Levenberg–Marquardt) ended when an iteration stopped
+    /// gaining, or there was nothing to fit.
+    Local,
+}
+
+impl Convergence {
+    /// The search settled the question (a local search is taken as settled).
+    pub fn settled(&self) -> bool {
+        !matches!(self, Convergence::Unconverged { .. })
+    }
+    pub fn sentence(&self) -> String {
+        match self {
+            Convergence::Verified { runs } => {
+                format!("converged: a point met every measurement after {runs} runs")
+            }
+            Convergence::Decided { runs, probability } => format!(
+                "decided after {runs} runs: the surrogates give no point a chance to meet the measurements (at most P = {probability:.2})"
+            ),
+            Convergence::Unconverged { runs, probability } => format!(
+                "not converged: {runs} runs spent while the surrogates still gave a point P = {probability:.2} to meet the measurements; its misfit is an upper bound"
+            ),
+            Convergence::Local => "local search (ended when an iteration stopped gaining)".into(),
+        }
+    }
+}
+
+/// Below this pass probability at the surrogates' best compromise (and with no part of
+/// the box in their solution set) an unverified calibration is decided: no point fits.
+pub const DECIDED_P: f64 = 0.05;
+
+/// Extensions of an unverified, undecided calibration ([`Calibrator`]), each of
+/// 3 + 4p runs.
+pub const EXTENSIONS: usize = 2;
+
+/// What a refit starts from without simulating: the runs of the same model made by an
+/// earlier fit (a candidate with its effect off *is* the re-calibrated model), mapped
+/// into this fit's coded box.
+#[derive(Clone, Debug, Default)]
+pub struct Warm {
+    /// Single runs: coded point and each measurement's value in units of its σ.
+    pub runs: Vec<(Vec<f64>, Vec<f64>)>,
+    /// The held replicate plan's means at the start point.
+    pub start: Option<Vec<Simulated>>,
+}
+
+/// Where a refit may go beyond the spec's parameters, and what it starts from.
+#[derive(Clone, Copy, Default)]
+pub struct Extra<'a> {
+    /// A shape or size knob fitted as one more coded dimension (the spec rebuilt at
+    /// each value).
+    pub knob: Option<&'a Knob>,
+    pub warm: Option<&'a Warm>,
 }
 
 /// What a search sees: z (one per measurement) at a coded point (the mean of the held
@@ -55,33 +132,66 @@ pub trait Objective {
     fn single(&mut self, points: &[(Vec<f64>, usize)]) -> Result<Vec<Vec<f64>>, String>;
     /// A search that knows which region fits (coded [min, max] per parameter) says so.
     fn solution_ranges(&mut self, ranges: Vec<Option<[f64; 2]>>);
+    /// Single runs of this model already made (coded point, values in σ units).
+    fn prior(&self) -> Vec<(Vec<f64>, Vec<f64>)> {
+        Vec::new()
+    }
+    /// The lowest χ² asked about so far.
+    fn best(&self) -> f64 {
+        f64::INFINITY
+    }
+    /// A search that knows whether it settled the question says so.
+    fn converged(&mut self, _c: Convergence) {}
 }
 
 /// The calibrator of the tool ([`crate::calibrate`]): GP surrogates per measurement with
 /// the run-to-run noise estimated, batches by expected improvement of the misfit, a
-/// replicate verification built in; single runs with fresh seeds at repeated points. The
-/// start's replicate runs are given to it as prior runs (store hits); its final point is
-/// then evaluated with the held replicate plan, so its misfit is on the same yardstick
-/// as every other point's.
+/// replicate verification built in; single runs with fresh seeds at repeated points.
+///
+/// It starts from the objective's prior runs when it has them (a warm start: the runs of
+/// the same model made by an earlier fit), else from the start's replicate runs (store
+/// hits). A calibration that ends unverified while its surrogates still give some point a
+/// chance ([`DECIDED_P`]) is extended, up to [`EXTENSIONS`] times by 3 + 4p runs, with
+/// every run so far as its prior: the budget follows what the data still leave open, not
+/// the dimension alone. Its final point is then evaluated with the held replicate plan,
+/// so its misfit is on the same yardstick as every other point's — unless the
+/// calibration is decided and the surrogates predict there no better misfit than the
+/// best already evaluated (the evidence is settled without those runs).
 pub struct Calibrator {
-    /// Runs (one per measured condition each) it may make.
+    /// Runs (one per measured condition each) of the first calibration.
     pub budget: usize,
     pub batch: usize,
     pub seed: u64,
-    /// Replicates of the start given as prior runs.
+    /// Replicates of the start given as prior runs (without a warm start).
     pub prior_replicates: usize,
+    /// Extensions allowed.
+    pub extensions: usize,
 }
 
 impl Calibrator {
-    /// The budget for p parameters: 6 + 5p runs of every measured condition.
+    /// The first budget for p parameters: 6 + 5p runs of every measured condition, or
+    /// 4 + 4p with a warm start (the prior runs already cover the other dimensions).
     pub fn for_parameters(p: usize, batch: usize, seed: u64, prior_replicates: usize) -> Self {
         Calibrator {
             budget: 6 + 5 * p,
             batch: batch.max(1),
             seed,
             prior_replicates,
+            extensions: EXTENSIONS,
         }
     }
+}
+
+/// Σ (surrogate mean − target)² in σ units: the misfit the surrogates predict.
+fn predicted_chi2(
+    cal: &crate::calibrate::Calibration,
+    targets: &[crate::calibrate::Target],
+) -> f64 {
+    cal.predicted
+        .iter()
+        .zip(targets)
+        .map(|(m, t)| (m - t.value).powi(2))
+        .sum()
 }
 
 impl Search for Calibrator {
@@ -96,58 +206,109 @@ impl Search for Calibrator {
             targets: f.targets(),
         };
         let to_box = |c: &[f64]| -> Vec<f64> { c.iter().map(|x| 0.5 * (x + 1.0)).collect() };
-        let coded: Vec<f64> = start.iter().map(|u| 2.0 * u - 1.0).collect();
-        let prior_pts: Vec<(Vec<f64>, usize)> = (0..self.prior_replicates)
-            .map(|k| (start.to_vec(), k))
-            .collect();
-        let prior_vals = f.single(&prior_pts)?;
-        let opts = crate::calibrate::Options {
-            budget: self.budget,
-            initial: (p + 2).max(4),
-            batch: self.batch,
-            replicates: 3,
-            tolerance: None,
-            seed: self.seed,
-            prior: prior_vals.into_iter().map(|v| (coded.clone(), v)).collect(),
-            ..Default::default()
-        };
+        let to_coded = |u: &[f64]| -> Vec<f64> { u.iter().map(|x| 2.0 * x - 1.0).collect() };
+        let coded = to_coded(start);
+        let key = |c: &[f64]| -> Vec<u64> { c.iter().map(|x| x.to_bits()).collect() };
+        // the last replicate index used at each coded point
         let mut seen: Vec<(Vec<u64>, usize)> = Vec::new();
-        let mut ev = |batch: &[crate::calibrate::Proposal]| -> Result<Vec<Vec<f64>>, String> {
-            let pts: Vec<(Vec<f64>, usize)> = batch
-                .iter()
-                .map(|pr| {
-                    let key: Vec<u64> = pr.coded.iter().map(|x| x.to_bits()).collect();
-                    let k = match seen.iter_mut().find(|s| s.0 == key) {
-                        Some(s) => {
-                            s.1 += 1;
-                            s.1
-                        }
-                        None => {
-                            // a fresh point starts past the prior's seeds at the start
-                            let first = if pr.coded == coded {
-                                self.prior_replicates
-                            } else {
-                                0
-                            };
-                            seen.push((key, first));
-                            first
-                        }
-                    };
-                    (to_box(&pr.coded), k)
-                })
+        let warm = f.prior();
+        let warm_start = !warm.is_empty();
+        let mut prior: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
+        if warm.is_empty() {
+            let pts: Vec<(Vec<f64>, usize)> = (0..self.prior_replicates)
+                .map(|k| (start.to_vec(), k))
                 .collect();
-            f.single(&pts)
-        };
-        let cal = crate::calibrate::calibrate(&problem, &mut ev, &opts)?;
-        f.solution_ranges(
-            cal.solution_set
-                .ranges
+            for v in f.single(&pts)? {
+                prior.push((coded.clone(), v));
+            }
+            if self.prior_replicates > 0 {
+                seen.push((key(&coded), self.prior_replicates - 1));
+            }
+        } else {
+            for (u, v) in warm {
+                let c = to_coded(&u);
+                match seen.iter_mut().find(|s| s.0 == key(&c)) {
+                    Some(s) => s.1 += 1,
+                    None => seen.push((key(&c), 0)),
+                }
+                prior.push((c, v));
+            }
+        }
+        let mut budget = if warm_start { 4 + 4 * p } else { self.budget };
+        let mut initial = if warm_start { p + 1 } else { (p + 2).max(4) };
+        let mut spent = 0;
+        let mut stage = 0;
+        loop {
+            let opts = crate::calibrate::Options {
+                budget,
+                initial,
+                batch: self.batch,
+                replicates: 3,
+                tolerance: None,
+                seed: crate::rng::mix(self.seed, stage as u64),
+                prior: prior.clone(),
+                ..Default::default()
+            };
+            let mut ev = |batch: &[crate::calibrate::Proposal]| -> Result<Vec<Vec<f64>>, String> {
+                let pts: Vec<(Vec<f64>, usize)> = batch
+                    .iter()
+                    .map(|pr| {
+                        let k = match seen.iter_mut().find(|s| s.0 == key(&pr.coded)) {
+                            Some(s) => {
+                                s.1 += 1;
+                                s.1
+                            }
+                            None => {
+                                seen.push((key(&pr.coded), 0));
+                                0
+                            }
+                        };
+                        (to_box(&pr.coded), k)
+                    })
+                    .collect();
+                f.single(&pts)
+            };
+            let cal = crate::calibrate::calibrate(&problem, &mut ev, &opts)?;
+            spent += cal.runs_used;
+            let hopeful = cal.solution_set.fraction > 0.0 || cal.probability >= DECIDED_P;
+            if cal.verified || !hopeful || stage >= self.extensions {
+                f.solution_ranges(
+                    cal.solution_set
+                        .ranges
+                        .iter()
+                        .map(|r| r.map(|[a, b]| [0.5 * (a + 1.0), 0.5 * (b + 1.0)]))
+                        .collect(),
+                );
+                let c = if cal.verified {
+                    Convergence::Verified { runs: spent }
+                } else if hopeful {
+                    Convergence::Unconverged {
+                        runs: spent,
+                        probability: cal.probability,
+                    }
+                } else {
+                    Convergence::Decided {
+                        runs: spent,
+                        probability: cal.probability,
+                    }
+                };
+                let settled = matches!(c, Convergence::Decided { .. })
+                    && predicted_chi2(&cal, &problem.targets) >= f.best();
+                f.converged(c);
+                if !settled {
+                    f.z(&to_box(&cal.point))?;
+                }
+                return Ok(spent);
+            }
+            prior = cal
+                .runs
                 .iter()
-                .map(|r| r.map(|[a, b]| [0.5 * (a + 1.0), 0.5 * (b + 1.0)]))
-                .collect(),
-        );
-        f.z(&to_box(&cal.point))?;
-        Ok(cal.runs_used)
+                .map(|r| (r.coded.clone(), r.values.clone()))
+                .collect();
+            budget = 3 + 4 * p;
+            initial = 0;
+            stage += 1;
+        }
     }
     fn global(&self) -> bool {
         true
@@ -298,6 +459,7 @@ struct Fit<'a> {
     spec: &'a Spec,
     sim: &'a Sim<'a>,
     free: &'a [String],
+    knob: Option<&'a Knob>,
     base: IndexMap<String, f64>,
     noise: Vec<Noise>,
     plan: Vec<usize>,
@@ -307,11 +469,43 @@ struct Fit<'a> {
     evaluated: Vec<(Vec<f64>, f64)>,
     ranges: Vec<Option<[f64; 2]>>,
     single_runs: usize,
+    /// Plan means known without simulating (the warm start's start point).
+    known: Vec<(Vec<f64>, Vec<Simulated>)>,
+    prior: Vec<(Vec<f64>, Vec<f64>)>,
+    singles: Vec<(Vec<f64>, Vec<f64>)>,
+    convergence: Convergence,
 }
 
 impl Fit<'_> {
     fn point(&self, u: &[f64]) -> IndexMap<String, f64> {
         coded_point(self.spec, &self.base, self.free, u)
+    }
+    /// The knob's value at coded `u` (its last coordinate).
+    fn knob_value(&self, u: &[f64]) -> Option<f64> {
+        self.knob.map(|k| {
+            let c = u
+                .get(self.free.len())
+                .copied()
+                .unwrap_or(0.5)
+                .clamp(0.0, 1.0);
+            k.low + c * (k.high - k.low)
+        })
+    }
+    /// The spec at coded `u`: rebuilt at the knob's value when the fit has one.
+    fn spec_at(&self, u: &[f64]) -> Result<std::borrow::Cow<'_, Spec>, String> {
+        match (self.knob, self.knob_value(u)) {
+            (Some(k), Some(x)) => Ok(std::borrow::Cow::Owned((k.build)(self.spec, x)?.0)),
+            _ => Ok(std::borrow::Cow::Borrowed(self.spec)),
+        }
+    }
+    fn z_of(&self, sims: &[Simulated]) -> Vec<f64> {
+        self.spec
+            .measurements
+            .iter()
+            .zip(sims)
+            .zip(&self.noise)
+            .map(|((m, s), n)| compare::normal_score((m.value - s.mean) / n.sigma, n.df))
+            .collect()
     }
 }
 
@@ -335,20 +529,18 @@ pub fn coded_point(
 
 impl Objective for Fit<'_> {
     fn dims(&self) -> usize {
-        self.free.len()
+        self.free.len() + usize::from(self.knob.is_some())
     }
     fn z(&mut self, u: &[f64]) -> Result<Vec<f64>, String> {
-        self.evaluations += 1;
-        let sims =
-            compare::simulate_plan(self.spec, &self.point(u), self.sim, self.label, &self.plan)?;
-        let z: Vec<f64> = self
-            .spec
-            .measurements
-            .iter()
-            .zip(&sims)
-            .zip(&self.noise)
-            .map(|((m, s), n)| compare::normal_score((m.value - s.mean) / n.sigma, n.df))
-            .collect();
+        let sims = match self.known.iter().find(|k| k.0 == u) {
+            Some(k) => k.1.clone(),
+            None => {
+                self.evaluations += 1;
+                let spec = self.spec_at(u)?;
+                compare::simulate_plan(&spec, &self.point(u), self.sim, self.label, &self.plan)?
+            }
+        };
+        let z = self.z_of(&sims);
         let chi2 = ss(&z);
         self.evaluated.push((u.to_vec(), chi2));
         if self.best.as_ref().is_none_or(|b| chi2 < b.0) {
@@ -375,11 +567,26 @@ impl Objective for Fit<'_> {
             .collect()
     }
     fn single(&mut self, points: &[(Vec<f64>, usize)]) -> Result<Vec<Vec<f64>>, String> {
-        let pts: Vec<(IndexMap<String, f64>, usize)> =
-            points.iter().map(|(u, k)| (self.point(u), *k)).collect();
         self.single_runs += points.len();
-        let vals = compare::run_points(self.spec, &pts, self.sim, self.label)?;
-        Ok(vals
+        let vals = if self.knob.is_none() {
+            let pts: Vec<(IndexMap<String, f64>, usize)> =
+                points.iter().map(|(u, k)| (self.point(u), *k)).collect();
+            compare::run_points(self.spec, &pts, self.sim, self.label)?
+        } else {
+            // one spec per knob value
+            let mut out = Vec::with_capacity(points.len());
+            for (u, k) in points {
+                let spec = self.spec_at(u)?;
+                out.extend(compare::run_points(
+                    &spec,
+                    &[(self.point(u), *k)],
+                    self.sim,
+                    self.label,
+                )?);
+            }
+            out
+        };
+        let vals: Vec<Vec<f64>> = vals
             .into_iter()
             .map(|v| {
                 v.iter()
@@ -387,10 +594,23 @@ impl Objective for Fit<'_> {
                     .map(|(x, n)| x / n.sigma)
                     .collect()
             })
-            .collect())
+            .collect();
+        for ((u, _), v) in points.iter().zip(&vals) {
+            self.singles.push((u.clone(), v.clone()));
+        }
+        Ok(vals)
     }
     fn solution_ranges(&mut self, ranges: Vec<Option<[f64; 2]>>) {
         self.ranges = ranges;
+    }
+    fn prior(&self) -> Vec<(Vec<f64>, Vec<f64>)> {
+        self.prior.clone()
+    }
+    fn best(&self) -> f64 {
+        self.best.as_ref().map_or(f64::INFINITY, |b| b.0)
+    }
+    fn converged(&mut self, c: Convergence) {
+        self.convergence = c;
     }
 }
 
@@ -410,6 +630,31 @@ pub fn refit(
     label: &str,
     noise: Option<&[Noise]>,
 ) -> Result<Refit, String> {
+    refit_with(
+        spec,
+        start,
+        free,
+        sim,
+        search,
+        label,
+        noise,
+        Extra::default(),
+    )
+}
+
+/// [`refit`] with a knob fitted as one more dimension (its start at the knob's `off`
+/// value, else mid-range) and a warm start.
+#[allow(clippy::too_many_arguments)]
+pub fn refit_with(
+    spec: &Spec,
+    start: &IndexMap<String, f64>,
+    free: &[String],
+    sim: &Sim,
+    search: &dyn Search,
+    label: &str,
+    noise: Option<&[Noise]>,
+    extra: Extra,
+) -> Result<Refit, String> {
     for f in free {
         let p = spec
             .parameters
@@ -428,10 +673,25 @@ pub fn refit(
         }
     };
     let plan: Vec<usize> = noise.iter().map(|n| n.replicates).collect();
+    let mut u0: Vec<f64> = free
+        .iter()
+        .map(|f| {
+            let p = &spec.parameters[f];
+            let x = start.get(f).copied().unwrap_or(0.5 * (p.low + p.high));
+            ((x - p.low) / (p.high - p.low)).clamp(0.0, 1.0)
+        })
+        .collect();
+    if let Some(k) = extra.knob {
+        u0.push(
+            k.off
+                .map_or(0.5, |x| ((x - k.low) / (k.high - k.low)).clamp(0.0, 1.0)),
+        );
+    }
     let mut fit = Fit {
         spec,
         sim,
         free,
+        knob: extra.knob,
         base: start.clone(),
         plan,
         noise,
@@ -441,16 +701,21 @@ pub fn refit(
         evaluated: Vec::new(),
         ranges: Vec::new(),
         single_runs: 0,
+        known: Vec::new(),
+        prior: extra.warm.map_or_else(Vec::new, |w| w.runs.clone()),
+        singles: Vec::new(),
+        convergence: Convergence::Local,
     };
-    let u0: Vec<f64> = free
-        .iter()
-        .map(|f| {
-            let p = &spec.parameters[f];
-            let x = start.get(f).copied().unwrap_or(0.5 * (p.low + p.high));
-            ((x - p.low) / (p.high - p.low)).clamp(0.0, 1.0)
-        })
-        .collect();
-    let sims0 = compare::simulate_plan(spec, start, sim, label, &fit.plan)?;
+    if let Some(s) = extra.warm.and_then(|w| w.start.clone()) {
+        fit.known.push((u0.clone(), s));
+    }
+    let sims0 = match fit.known.first() {
+        Some(k) => k.1.clone(),
+        None => {
+            let s0 = fit.spec_at(&u0)?;
+            compare::simulate_plan(&s0, start, sim, label, &fit.plan)?
+        }
+    };
     let first = compare::summarise_with(spec, start, &sims0, 0, Some(&fit.noise));
     let iterations = search.minimise(&mut fit, &u0)?;
     let (u, sims) = match fit.best.take() {
@@ -458,7 +723,8 @@ pub fn refit(
         None => (u0, sims0),
     };
     let best_point = fit.point(&u);
-    let best = compare::summarise_with(spec, &best_point, &sims, free.len(), Some(&fit.noise));
+    let dims = fit.dims();
+    let best = compare::summarise_with(spec, &best_point, &sims, dims, Some(&fit.noise));
     Ok(Refit {
         free: free.to_vec(),
         start: first,
@@ -467,8 +733,11 @@ pub fn refit(
         runs: fit.single_runs * compare::plan_runs(spec, &vec![1; spec.measurements.len()])
             + fit.evaluations * compare::plan_runs(spec, &fit.plan),
         evaluations: fit.evaluations.max(1),
+        knob: fit.knob_value(&u),
         evaluated: fit.evaluated,
         solution_ranges: fit.ranges,
+        convergence: fit.convergence,
+        singles: fit.singles,
     })
 }
 
