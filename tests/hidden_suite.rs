@@ -5,9 +5,10 @@
 //!
 //! By default (fast): the noise model holds at the truth — the generator with the
 //! measurements attached passes `calib compare` (χ² p ≥ 0.01) — and `compare` flags the
-//! user's model in the cases with a hidden effect. With `--ignored`: the whole `calib
-//! diagnose` of each case through the binary, its verdict checked (below), and the
-//! generator (`generate`).
+//! user's model in the cases with a hidden effect. With `--ignored`: `suite`, the whole
+//! `calib diagnose` of each case through the binary, its verdict checked (below) and the
+//! fix applied (`--apply 1`), writing the table docs/hidden_suite.md; and the generator
+//! (`generate`, for the cases without data; `CALIB_REGENERATE=1` for all).
 
 use calib::check::check;
 use calib::cli::check::DiskFiles;
@@ -18,7 +19,49 @@ use calib::run::store::MemoryStore;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const CASES: [&str; 3] = ["hidden_rolling", "hidden_cohesion", "hidden_complete"];
+/// Each case and what a diagnosis must find.
+const CASES: [(&str, Expect); 7] = [
+    ("hidden_rolling", Expect::Effect("rolling_resistance")),
+    ("hidden_cohesion", Expect::Effect("jkr_cohesion")),
+    ("hidden_wall", Expect::Invisible("wall_friction")),
+    ("hidden_elongation", Expect::Invisible("elongation")),
+    ("hidden_psd", Expect::Effect("polydispersity")),
+    ("hidden_complete", Expect::Complete),
+    ("hidden_outside", Expect::Outside),
+];
+
+#[derive(Clone, Copy, Debug)]
+enum Expect {
+    /// A model-form error, this effect first or among the indistinguishable ones.
+    Effect(&'static str),
+    /// No model-form error (the user's model is the generator's).
+    Complete,
+    /// The effect is in the generator but these measurements do not show it: the
+    /// user's model at its mid-range start already passes `compare` (checked by the
+    /// default test), so no model-form error may be claimed and no effect named.
+    Invisible(&'static str),
+    /// A model-form error that no catalogue effect removes.
+    Outside,
+}
+
+impl Expect {
+    fn hidden(&self) -> &'static str {
+        match self {
+            Expect::Effect(e) => e,
+            Expect::Complete => "none (complete model)",
+            Expect::Invisible(e) => e,
+            Expect::Outside => "outside the catalogue",
+        }
+    }
+}
+
+/// Extra arguments of a case's diagnosis (the complete model starts from a poor guess).
+fn extra_args(case: &str) -> &'static [&'static str] {
+    match case {
+        "hidden_complete" => &["--set", "mu=0.3", "--set", "mu_r=0.02"],
+        _ => &[],
+    }
+}
 
 fn root(case: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -126,8 +169,11 @@ fn generate_case(case: &str) {
 #[test]
 #[ignore]
 fn generate() {
-    for case in CASES {
-        generate_case(case);
+    let all = std::env::var_os("CALIB_REGENERATE").is_some();
+    for (case, _) in CASES {
+        if all || !root(case).join("data/measurements.csv").exists() {
+            generate_case(case);
+        }
     }
 }
 
@@ -165,11 +211,11 @@ fn scratch(case: &str) -> PathBuf {
 }
 
 /// The generator at its own values passes compare (p ≥ 0.01: a 1 % false alarm per case
-/// under the model), and in the cases with a hidden effect the user's model at its
-/// mid-range fails it (p < 0.01).
+/// under the model), and in the cases with a visible hidden effect the user's model at
+/// its mid-range fails it (p < 0.01); in the invisible ones it passes (p ≥ 0.01).
 #[test]
 fn compare_passes_the_truth_and_flags_the_user_model() {
-    for case in CASES {
+    for (case, expect) in CASES {
         let dir = scratch(case);
         let t = calib(&dir, &["compare", "truth_measured.calib"]);
         eprintln!(
@@ -177,73 +223,194 @@ fn compare_passes_the_truth_and_flags_the_user_model() {
             t["chi2_nu"], t["p_value"], t["runs"]
         );
         assert!(t["p_value"].as_f64().unwrap() >= 0.01, "{case}: {t}");
-        if case != "hidden_complete" {
-            let u = calib(&dir, &["compare", "user.calib"]);
-            eprintln!("{case}: user χ²/ν = {}, p = {}", u["chi2_nu"], u["p_value"]);
-            assert!(u["p_value"].as_f64().unwrap() < 0.01, "{case}: {u}");
+        match expect {
+            Expect::Complete => {}
+            Expect::Invisible(_) => {
+                let u = calib(&dir, &["compare", "user.calib"]);
+                eprintln!("{case}: user χ²/ν = {}, p = {}", u["chi2_nu"], u["p_value"]);
+                assert!(u["p_value"].as_f64().unwrap() >= 0.01, "{case}: {u}");
+            }
+            _ => {
+                let u = calib(&dir, &["compare", "user.calib"]);
+                eprintln!("{case}: user χ²/ν = {}, p = {}", u["chi2_nu"], u["p_value"]);
+                assert!(u["p_value"].as_f64().unwrap() < 0.01, "{case}: {u}");
+            }
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
 
-/// The whole diagnosis of a case: the verdict, the top candidate (or the
-/// indistinguishable set holding the hidden effect), and for a hidden effect the spec
-/// with the candidate applied (`--apply 1`) re-calibrated to χ²/ν < 2.
-fn diagnose_case(case: &str, extra: &[&str], hidden: Option<&str>) {
+/// One row of the suite's table.
+struct Row {
+    case: String,
+    hidden: String,
+    verdict: String,
+    ranking: String,
+    recommendation: String,
+    before: String,
+    after: String,
+    sims: String,
+    wall: String,
+    ok: Result<(), String>,
+}
+
+fn f2(v: &serde_json::Value) -> String {
+    v.as_f64().map_or("–".into(), |x| format!("{x:.2}"))
+}
+
+/// The whole diagnosis of a case, then the fix applied: the verdict, the top candidate
+/// (or the indistinguishable set holding the hidden effect); with a hidden effect the
+/// spec with candidate 1 applied (`--apply 1`) compared at the candidate's fitted point.
+fn diagnose_case(case: &str, expect: Expect) -> Row {
     let dir = scratch(case);
     let mut args = vec!["diagnose", "user.calib"];
-    args.extend_from_slice(extra);
+    args.extend_from_slice(extra_args(case));
     let d = calib(&dir, &args);
     let form = &d["model_form"];
-    eprintln!(
-        "{case}: verdict: {}\n  re-calibrated χ²/ν = {} (p = {}); top {}; indistinguishable {}; recommendation {}; {} runs, {} s",
-        d["verdict"],
-        form["chi2_nu"],
-        form["p_value"],
-        d["candidates"][0]["effect"],
-        d["indistinguishable"],
-        d["recommendation"]["sentence"],
-        d["runs"],
-        d["wall_seconds"]
-    );
-    match hidden {
-        None => assert_eq!(form["model_form_error"], false, "{case}: {form}"),
-        Some(effect) => {
-            assert_eq!(form["model_form_error"], true, "{case}: {form}");
-            let top = d["candidates"][0]["effect"].as_str().unwrap();
-            let set: Vec<&str> = d["indistinguishable"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .filter_map(|v| v.as_str())
-                .collect();
-            assert!(
-                top == effect || set.contains(&effect),
-                "{case}: top {top}, indistinguishable {set:?}"
-            );
+    let cands: Vec<&serde_json::Value> = d["candidates"].as_array().unwrap().iter().collect();
+    let ranking = cands
+        .iter()
+        .map(|c| {
+            format!(
+                "{} {}{}",
+                c["effect"].as_str().unwrap_or("?"),
+                f2(&c["chi2_nu_after"]),
+                if c["refit"] == "failed" {
+                    " (probe failed)"
+                } else if c["converged"] == false {
+                    " (unconverged)"
+                } else {
+                    ""
+                }
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    let top = cands
+        .first()
+        .and_then(|c| c["effect"].as_str())
+        .unwrap_or("");
+    let set: Vec<&str> = d["indistinguishable"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    let removing = cands.iter().any(|c| c["removes_misfit"] == true);
+    let mfe = form["model_form_error"] == true;
+    let ok = match expect {
+        Expect::Complete | Expect::Invisible(_) if mfe => {
+            Err(format!("a model-form error claimed: {}", d["verdict"]))
         }
-    }
+        Expect::Complete | Expect::Invisible(_) => Ok(()),
+        Expect::Outside if !mfe => Err("no model-form error found".into()),
+        Expect::Outside if removing => Err(format!("a catalogue effect named: {top}")),
+        Expect::Outside => Ok(()),
+        Expect::Effect(_) if !mfe => Err("no model-form error found".into()),
+        Expect::Effect(e) if top == e || set.contains(&e) => Ok(()),
+        Expect::Effect(_) => Err(format!("top {top}, indistinguishable {set:?}")),
+    };
+    // after the fix: candidate 1 applied, compared at its fitted point
+    let after = if mfe && removing {
+        // the same diagnosis again (every run from the store) with the fix applied
+        args.extend_from_slice(&["--apply", "1"]);
+        let again = calib(&dir, &args);
+        assert!(again["applied"].is_object(), "{case}: {again}");
+        let point = cands[0]["point"].as_object().unwrap();
+        let sets: Vec<String> = point
+            .iter()
+            .map(|(k, v)| format!("{k}={}", v["value"].as_f64().unwrap()))
+            .collect();
+        let mut a = vec!["compare", "user.calib"];
+        for s in &sets {
+            a.push("--set");
+            a.push(s);
+        }
+        let c = calib(&dir, &a);
+        format!(
+            "{} (p = {:.2})",
+            f2(&c["chi2_nu"]),
+            c["p_value"].as_f64().unwrap_or(0.0)
+        )
+    } else {
+        format!("{} (re-fitted, nothing applied)", f2(&form["chi2_nu"]))
+    };
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[test]
-#[ignore]
-fn diagnose_hidden_rolling() {
-    diagnose_case("hidden_rolling", &[], Some("rolling_resistance"));
-}
-
-#[test]
-#[ignore]
-fn diagnose_hidden_cohesion() {
-    diagnose_case("hidden_cohesion", &[], Some("jkr_cohesion"));
-}
-
-#[test]
-#[ignore]
-fn diagnose_complete_model_from_a_poor_start() {
-    diagnose_case(
-        "hidden_complete",
-        &["--set", "mu=0.3", "--set", "mu_r=0.02"],
-        None,
+    let row = Row {
+        case: case.into(),
+        hidden: expect.hidden().into(),
+        verdict: d["verdict"].as_str().unwrap_or("").into(),
+        ranking,
+        recommendation: d["recommendation"]["sentence"]
+            .as_str()
+            .unwrap_or("–")
+            .into(),
+        before: format!(
+            "{} → {} re-fitted",
+            f2(&d["comparison"]["chi2_nu"]),
+            f2(&form["chi2_nu"])
+        ),
+        after,
+        sims: format!("{} ({} asked for)", d["simulations"], d["runs"]),
+        wall: format!("{}", d["wall_seconds"]),
+        ok,
+    };
+    eprintln!(
+        "{case}: {}\n  ranking {}\n  χ²/ν {} ; after the fix {} ; sims {} ; {} s ; {:?}",
+        row.verdict, row.ranking, row.before, row.after, row.sims, row.wall, row.ok
     );
+    row
+}
+
+/// Every case of the suite diagnosed through the binary (the cases named in
+/// `CALIB_SUITE_CASES`, comma-separated, when set); the table goes to
+/// target/hidden_suite.md, and to docs/hidden_suite.md with `CALIB_WRITE_TABLE=1`. Fails
+/// after the table is written if any case's diagnosis is wrong.
+#[test]
+#[ignore]
+fn suite() {
+    let only = std::env::var("CALIB_SUITE_CASES").ok();
+    let started = std::time::Instant::now();
+    let rows: Vec<Row> = CASES
+        .iter()
+        .filter(|(c, _)| only.as_ref().is_none_or(|o| o.split(',').any(|x| x == *c)))
+        .map(|(c, e)| diagnose_case(c, *e))
+        .collect();
+    let mut t = String::from(
+        "# The hidden-effect suite\n\nEach case of examples/hidden_*/: truth.calib generates data/measurements.csv with one\neffect the user's spec (user.calib) lacks. Produced by\n`CALIB_WRITE_TABLE=1 cargo test --release --test hidden_suite -- --ignored suite`\n(`calib diagnose user.calib`; with a model-form error that a candidate removes, the same\nagain with `--apply 1` (every run from the store) and `calib compare` of the applied spec\nat the candidate's fitted point; 2 jobs). χ²/ν before: the user's spec at its start point, then\nits free parameters re-fitted. Ranking: each candidate's χ²/ν after its refit (none when\nthe re-fitted model explains the measurements: nothing is probed). In hidden_wall and\nhidden_elongation the effect is in the generator but the heights do not show it (the\nuser's spec passes `compare` at its start): the right answer there is no claim.\n\n| case | hidden | verdict | ranking (χ²/ν after refit) | recommended measurement | χ²/ν before | χ²/ν after the fix | simulations | wall s | diagnosis right |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.case,
+            r.hidden,
+            r.verdict.replace('|', "\\|"),
+            r.ranking,
+            r.recommendation.replace('|', "\\|"),
+            r.before,
+            r.after,
+            r.sims,
+            r.wall,
+            match &r.ok {
+                Ok(()) => "yes".to_string(),
+                Err(e) => format!("**no**: {e}"),
+            }
+        ));
+    }
+    t.push_str(&format!(
+        "\nTotal wall time {:.0} s.\n",
+        started.elapsed().as_secs_f64()
+    ));
+    let target = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/hidden_suite.md");
+    std::fs::write(&target, &t).unwrap();
+    if std::env::var_os("CALIB_WRITE_TABLE").is_some() {
+        let docs = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs/hidden_suite.md");
+        std::fs::write(docs, &t).unwrap();
+    }
+    eprintln!("{t}");
+    let wrong: Vec<String> = rows
+        .iter()
+        .filter_map(|r| r.ok.as_ref().err().map(|e| format!("{}: {e}", r.case)))
+        .collect();
+    assert!(wrong.is_empty(), "{wrong:?}");
 }
