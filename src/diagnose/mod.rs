@@ -213,7 +213,20 @@ pub fn diagnose(
     let size_trend = trends
         .iter()
         .any(|t| t.significant && t.slope < 0.0 && size_conditions(spec).contains(&t.condition));
-    let (applied, skipped) = catalogue::candidates(spec);
+    let (mut applied, mut skipped) = catalogue::candidates(spec);
+    if b.p_value >= MISFIT_P {
+        // The re-fitted model explains the measurements: no candidate could remove a
+        // misfit or change the verdict, so none is simulated.
+        for a in applied.drain(..) {
+            skipped.push(catalogue::Skipped {
+                effect: a.effect,
+                reason: format!(
+                    "not probed: the re-fitted model explains the measurements (χ² p = {:.2} ≥ {MISFIT_P})",
+                    b.p_value
+                ),
+            });
+        }
+    }
     let mut candidates = Vec::new();
     let mut refit_runs = re.runs;
     for a in applied {
