@@ -547,8 +547,8 @@ test heap {
     region cylinder(at (0, 0, 20 mm), diameter 8 mm, height 8 mm)
     feed grain(mass 2.5 g, rate 12.5 g/s)
   }
-  run { end time(0.1 s) }
-  response height = pile_height()
+  run { end 0.1 s }
+  response height = pile_height(on table)
 }
 ";
 
