@@ -370,12 +370,21 @@ fn diagnose_case(case: &str, expect: Expect) -> Row {
 #[ignore]
 fn suite() {
     let only = std::env::var("CALIB_SUITE_CASES").ok();
+    // a name that is no case is an error, not a suite that quietly runs nothing
+    for name in only.iter().flat_map(|o| o.split(',')) {
+        assert!(
+            CASES.iter().any(|(c, _)| *c == name),
+            "CALIB_SUITE_CASES names `{name}`, which is no case ({:?})",
+            CASES.iter().map(|(c, _)| *c).collect::<Vec<_>>()
+        );
+    }
     let started = std::time::Instant::now();
     let rows: Vec<Row> = CASES
         .iter()
         .filter(|(c, _)| only.as_ref().is_none_or(|o| o.split(',').any(|x| x == *c)))
         .map(|(c, e)| diagnose_case(c, *e))
         .collect();
+    assert!(!rows.is_empty(), "the suite selected no case");
     let mut t = String::from(
         "# The hidden-effect suite\n\nEach case of examples/hidden_*/: truth.calib generates data/measurements.csv with one\neffect the user's spec (user.calib) lacks. Produced by\n`CALIB_WRITE_TABLE=1 cargo test --release --test hidden_suite -- --ignored suite`\n(`calib diagnose user.calib`; with a model-form error that a candidate removes, the same\nagain with `--apply 1` (every run from the store) and `calib compare` of the applied spec\nat the candidate's fitted point; 2 jobs). χ²/ν before: the user's spec at its start point, then\nits free parameters re-fitted. Ranking: each candidate's χ²/ν after its refit (none when\nthe re-fitted model explains the measurements: nothing is probed). In hidden_wall and\nhidden_elongation the effect is in the generator but the heights do not show it (the\nuser's spec passes `compare` at its start): the right answer there is no claim.\n\n| case | hidden | verdict | ranking (χ²/ν after refit) | recommended measurement | χ²/ν before | χ²/ν after the fix | simulations | wall s | diagnosis right |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );

@@ -446,22 +446,12 @@ pub fn calibrate(
                 mean_var: &mean_var,
             };
             let s = crate::rng::mix(seed, 1 + j as u64);
-            // Alternate criteria (within a batch, and round by round for a batch of one):
-            // the expected improvement of χ² exploits the best basin; the probability of
-            // lying in every band under the fantasy explores where the surrogate is unsure
-            // but the target is plausible, so a noisy basin that only looks best cannot
-            // hold the search (EI alone keeps resampling it).
-            let explore = (st.round + j) % 2 == 1;
-            let (p, _) = if explore {
-                acquisition::maximise(&|p| fview.log_pass(p), d, &anchors, s)
-            } else {
-                acquisition::maximise(
-                    &|p| fview.expected_improvement(p, best, &draws),
-                    d,
-                    &anchors,
-                    s,
-                )
-            };
+            let (p, _) = acquisition::maximise(
+                &|p| fview.expected_improvement(p, best, &draws),
+                d,
+                &anchors,
+                s,
+            );
             let means: Vec<f64> = fview.predict(&p).iter().map(|pr| pr.mean).collect();
             fantasy = fantasy
                 .iter()

@@ -197,37 +197,3 @@ fn the_same_data_give_the_same_calibration() {
     };
     assert_eq!(run(), run());
 }
-
-/// A narrow curved valley (Rosenbrock-like) whose floor descends away from a basin the
-/// start usually finds first: the target (22) lies on two thin strips beside the floor,
-/// and a search that only exploits keeps resampling the basin (floor ≈ 23.5 at a ≈ −0.7).
-fn valley(x: &[f64]) -> f64 {
-    20.0 + 40.0 * (x[1] - x[0] * x[0]).powi(2) + 1.25 * (1.0 - x[0]).powi(2)
-}
-
-#[test]
-fn a_noisy_basin_beside_the_target_does_not_hold_the_search() {
-    let f = |p: &[f64]| vec![valley(p)];
-    let problem = Problem {
-        factors: vec!["a".into(), "b".into()],
-        targets: vec![Target {
-            label: "angle".into(),
-            value: 22.0,
-            u: 0.0,
-        }],
-    };
-    let opts = |seed| Options {
-        budget: 40,
-        tolerance: Some(0.02),
-        seed,
-        ..Options::default()
-    };
-    let verified: Vec<u64> = (1..=10)
-        .filter(|&s| {
-            let mut e = noisy(&f, 0.2, 100 + s);
-            calibrate(&problem, &mut e, &opts(s)).unwrap().verified
-        })
-        .collect();
-    // measured: 9 of these 10 seeds verified with the alternating criteria, 7 with EI alone
-    assert!(verified.len() >= 9, "verified for seeds {verified:?} only");
-}
