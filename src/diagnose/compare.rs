@@ -206,6 +206,31 @@ pub fn simulate_plan(
         .collect()
 }
 
+/// `jobs` through the store on the local pool; counts the computed ones in `sim.computed`.
+fn run_jobs(
+    spec: &Spec,
+    sim: &Sim,
+    label: &str,
+    jobs: &[Job],
+) -> Result<Vec<crate::run::execute::Done>, String> {
+    let done = through_store(
+        spec,
+        sim.store,
+        sim.meshes,
+        &LocalPool {
+            workers: sim.workers,
+        },
+        label,
+        jobs,
+        sim.progress,
+    )?;
+    sim.computed.fetch_add(
+        done.iter().filter(|d| !d.cached).count(),
+        std::sync::atomic::Ordering::Relaxed,
+    );
+    Ok(done)
+}
+
 /// The runs of `groups` (test, condition values) at `point`, `reps[g]` replicates of
 /// group g with seeds `run_seed(seed, 0..R)`, through the store; counts the computed ones
 /// in `sim.computed`.
@@ -233,21 +258,7 @@ pub fn run_groups(
             jobs.push(Job::new(spec, req, label, k));
         }
     }
-    let done = through_store(
-        spec,
-        sim.store,
-        sim.meshes,
-        &LocalPool {
-            workers: sim.workers,
-        },
-        label,
-        &jobs,
-        sim.progress,
-    )?;
-    sim.computed.fetch_add(
-        done.iter().filter(|d| !d.cached).count(),
-        std::sync::atomic::Ordering::Relaxed,
-    );
+    let done = run_jobs(spec, sim, label, &jobs)?;
     let mut it = done.into_iter();
     Ok(reps
         .iter()
@@ -281,21 +292,7 @@ pub fn run_points(
             jobs.push(Job::new(spec, req, label, *k));
         }
     }
-    let done = through_store(
-        spec,
-        sim.store,
-        sim.meshes,
-        &LocalPool {
-            workers: sim.workers,
-        },
-        label,
-        &jobs,
-        sim.progress,
-    )?;
-    sim.computed.fetch_add(
-        done.iter().filter(|d| !d.cached).count(),
-        std::sync::atomic::Ordering::Relaxed,
-    );
+    let done = run_jobs(spec, sim, label, &jobs)?;
     let g = groups.len();
     (0..points.len())
         .map(|p| {
