@@ -19,10 +19,19 @@ use calib::run::store::MemoryStore;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Each case and what a diagnosis must find.
-const CASES: [(&str, Expect); 7] = [
-    ("hidden_rolling", Expect::Effect("rolling_resistance")),
-    ("hidden_cohesion", Expect::Effect("jkr_cohesion")),
+/// Each case (its folder, and `+hopper` for the same study with the second series, the
+/// hopper test its user.calib declares, measured too) and what a diagnosis must find.
+const CASES: [(&str, Expect); 9] = [
+    (
+        "hidden_rolling",
+        Expect::Separate("rolling_resistance", "hopper"),
+    ),
+    ("hidden_rolling+hopper", Expect::Alone("rolling_resistance")),
+    (
+        "hidden_cohesion",
+        Expect::Separate("jkr_cohesion", "hopper"),
+    ),
+    ("hidden_cohesion+hopper", Expect::Alone("jkr_cohesion")),
     ("hidden_wall", Expect::Invisible("wall_friction")),
     ("hidden_elongation", Expect::Invisible("elongation")),
     ("hidden_psd", Expect::Effect("polydispersity")),
@@ -34,6 +43,11 @@ const CASES: [(&str, Expect); 7] = [
 enum Expect {
     /// A model-form error, this effect first or among the indistinguishable ones.
     Effect(&'static str),
+    /// A model-form error, this effect named alone (none indistinguishable from it).
+    Alone(&'static str),
+    /// With the first series only: this effect named alone, or indistinguishable from
+    /// others with the measurement that separates them (≥ 2 σ) in this declared test.
+    Separate(&'static str, &'static str),
     /// No model-form error (the user's model is the generator's).
     Complete,
     /// The effect is in the generator but these measurements do not show it: the
@@ -47,11 +61,20 @@ enum Expect {
 impl Expect {
     fn hidden(&self) -> &'static str {
         match self {
-            Expect::Effect(e) => e,
+            Expect::Effect(e) | Expect::Alone(e) | Expect::Separate(e, _) => e,
             Expect::Complete => "none (complete model)",
             Expect::Invisible(e) => e,
             Expect::Outside => "outside the catalogue",
         }
+    }
+}
+
+/// The folder of a case, and the declared test whose measurements it adds (`+TEST`: the
+/// line `measure TEST.<its first response> from "data/TEST.csv"`).
+fn folder(case: &str) -> (&str, Option<&str>) {
+    match case.split_once('+') {
+        Some((dir, test)) => (dir, Some(test)),
+        None => (case, None),
     }
 }
 
@@ -69,9 +92,11 @@ fn root(case: &str) -> PathBuf {
         .join(case)
 }
 
-/// Lab repeats per condition, instrument noise (m) and its seed: see each truth.calib.
+/// Lab repeats per condition, the instrument noise of a length (m) and of a mass (kg),
+/// and its seed: see each truth.calib.
 const REPEATS: usize = 8;
-const NOISE_SD: f64 = 0.2e-3;
+const NOISE_LENGTH: f64 = 0.2e-3;
+const NOISE_MASS: f64 = 0.02e-3;
 const NOISE_SEED: u64 = 2026;
 
 /// Every combination of the values of `names`' conditions.
@@ -92,78 +117,107 @@ fn combinations(values: &[Vec<f64>]) -> Vec<Vec<f64>> {
     out
 }
 
-/// Writes examples/<case>/data/measurements.csv from truth.calib, at every combination of
-/// its condition values.
-fn generate_case(case: &str) {
+/// The measurement file of a test: data/measurements.csv for the heaps (the first
+/// series), data/<test>.csv for any other.
+fn data_file(test: &str) -> String {
+    if test == "heap" {
+        "data/measurements.csv".into()
+    } else {
+        format!("data/{test}.csv")
+    }
+}
+
+/// Writes the measurement file of each test of examples/<case>/truth.calib (those
+/// missing, or all with `all`), at every combination of its condition values: one
+/// response per test (its first).
+fn generate_case(case: &str, all: bool) {
     let text = std::fs::read_to_string(root(case).join("truth.calib")).unwrap();
     let (spec, d) = check(&text, &DiskFiles { root: root(case) });
     let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
-    let test = &spec.tests["heap"];
-    let names: Vec<String> = test.conditions.keys().cloned().collect();
-    let combos = combinations(
-        &names
+    for (tname, test) in &spec.tests {
+        let file = root(case).join(data_file(tname));
+        if file.exists() && !all {
+            continue;
+        }
+        let (resp, r) = test.responses.first().expect("a response");
+        let names: Vec<String> = test.conditions.keys().cloned().collect();
+        let combos = combinations(
+            &names
+                .iter()
+                .map(|n| test.conditions[n].values.clone())
+                .collect::<Vec<_>>(),
+        );
+        let mut jobs = Vec::new();
+        for c in &combos {
+            let at: Vec<(String, f64)> = names.iter().cloned().zip(c.iter().copied()).collect();
+            for k in 0..REPEATS {
+                let req = calib::run::request(
+                    &spec,
+                    tname,
+                    &[],
+                    &at,
+                    run_seed(spec.study.seed, k),
+                    "full",
+                )
+                .unwrap();
+                jobs.push(Job::new(&spec, req, "truth", k));
+            }
+        }
+        let store = MemoryStore::default();
+        let done = through_store(
+            &spec,
+            &store,
+            &Default::default(),
+            &LocalPool { workers: 2 },
+            "truth",
+            &jobs,
+            &|_| {},
+        )
+        .unwrap();
+        let mut rng = SplitMix64::new(NOISE_SEED);
+        let mut gauss = move || calib::calibrate::normal(&mut rng);
+        let unit = |n: &str| calib::plan::analysis_unit(test.conditions[n].dim);
+        let (vunit, vf) = calib::plan::analysis_unit(r.dim());
+        let noise = if vunit == "g" {
+            NOISE_MASS
+        } else {
+            NOISE_LENGTH
+        };
+        let mut csv: String = names
             .iter()
-            .map(|n| test.conditions[n].values.clone())
-            .collect::<Vec<_>>(),
-    );
-    let mut jobs = Vec::new();
-    for c in &combos {
-        let at: Vec<(String, f64)> = names.iter().cloned().zip(c.iter().copied()).collect();
-        for r in 0..REPEATS {
-            let req = calib::run::request(
-                &spec,
-                "heap",
-                &[],
-                &at,
-                run_seed(spec.study.seed, r),
-                "full",
-            )
-            .unwrap();
-            jobs.push(Job::new(&spec, req, "truth", r));
-        }
-    }
-    let store = MemoryStore::default();
-    let done = through_store(
-        &spec,
-        &store,
-        &Default::default(),
-        &LocalPool { workers: 2 },
-        "truth",
-        &jobs,
-        &|_| {},
-    )
-    .unwrap();
-    let mut rng = SplitMix64::new(NOISE_SEED);
-    let mut gauss = move || calib::calibrate::normal(&mut rng);
-    let unit = |n: &str| calib::plan::analysis_unit(test.conditions[n].dim);
-    let mut csv: String = names
-        .iter()
-        .map(|n| match unit(n).0 {
-            "" => n.clone(),
-            u => format!("{n} [{u}]"),
-        })
-        .collect::<Vec<_>>()
-        .join(",");
-    csv.push_str(",value [mm],sd [mm],n\n");
-    for (k, c) in combos.iter().enumerate() {
-        let v: Vec<f64> = (0..REPEATS)
-            .map(|r| {
-                done[k * REPEATS + r]
-                    .record
-                    .response("height")
-                    .expect("truth run")
-                    + NOISE_SD * gauss()
+            .map(|n| match unit(n).0 {
+                "" => n.clone(),
+                u => format!("{n} [{u}]"),
             })
-            .collect();
-        let mean = v.iter().sum::<f64>() / REPEATS as f64;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (REPEATS - 1) as f64).sqrt();
-        for (n, x) in names.iter().zip(c) {
-            csv.push_str(&format!("{},", ((x / unit(n).1) * 1e9).round() / 1e9));
+            .chain([
+                format!("value [{vunit}]"),
+                format!("sd [{vunit}]"),
+                "n".into(),
+            ])
+            .collect::<Vec<_>>()
+            .join(",");
+        csv.push('\n');
+        for (k, c) in combos.iter().enumerate() {
+            let v: Vec<f64> = (0..REPEATS)
+                .map(|j| {
+                    done[k * REPEATS + j]
+                        .record
+                        .response(resp)
+                        .expect("truth run")
+                        + noise * gauss()
+                })
+                .collect();
+            let mean = v.iter().sum::<f64>() / REPEATS as f64;
+            let sd =
+                (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (REPEATS - 1) as f64).sqrt();
+            for (n, x) in names.iter().zip(c) {
+                csv.push_str(&format!("{},", ((x / unit(n).1) * 1e9).round() / 1e9));
+            }
+            csv.push_str(&format!("{:.3},{:.3},{REPEATS}\n", mean / vf, sd / vf));
         }
-        csv.push_str(&format!("{:.3},{:.3},{REPEATS}\n", mean * 1e3, sd * 1e3));
+        std::fs::create_dir_all(root(case).join("data")).unwrap();
+        std::fs::write(file, csv).unwrap();
     }
-    std::fs::create_dir_all(root(case).join("data")).unwrap();
-    std::fs::write(root(case).join("data/measurements.csv"), csv).unwrap();
 }
 
 #[test]
@@ -171,9 +225,7 @@ fn generate_case(case: &str) {
 fn generate() {
     let all = std::env::var_os("CALIB_REGENERATE").is_some();
     for (case, _) in CASES {
-        if all || !root(case).join("data/measurements.csv").exists() {
-            generate_case(case);
-        }
+        generate_case(folder(case).0, all);
     }
 }
 
@@ -192,21 +244,44 @@ fn calib(dir: &Path, args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("calib {args:?}: {e}"))
 }
 
-/// A scratch copy of a case: its specs and data, and truth.calib with the measurements
+/// A scratch copy of a case: its specs and data (user.calib with the measurements of the
+/// second series added for `case+test`), and truth.calib with the user's measurements
 /// attached as truth_measured.calib.
 fn scratch(case: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("calib-{case}-{}", std::process::id()));
+    let (dir_name, added) = folder(case);
+    let dir = std::env::temp_dir().join(format!(
+        "calib-{}-{}",
+        case.replace('+', "-"),
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(dir.join("data")).unwrap();
-    for f in ["user.calib", "truth.calib", "data/measurements.csv"] {
-        std::fs::copy(root(case).join(f), dir.join(f)).unwrap();
+    for f in ["user.calib", "truth.calib"] {
+        std::fs::copy(root(dir_name).join(f), dir.join(f)).unwrap();
     }
+    for e in std::fs::read_dir(root(dir_name).join("data")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dir.join("data").join(e.file_name())).unwrap();
+    }
+    let mut user = std::fs::read_to_string(dir.join("user.calib")).unwrap();
+    if let Some(test) = added {
+        let text = std::fs::read_to_string(dir.join("truth.calib")).unwrap();
+        let (spec, d) = check(&text, &DiskFiles { root: dir.clone() });
+        let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
+        let resp = spec.tests[test].responses.keys().next().unwrap();
+        user.push_str(&format!(
+            "measure {test}.{resp} from \"{}\"\n",
+            data_file(test)
+        ));
+    }
+    std::fs::write(dir.join("user.calib"), &user).unwrap();
+    let measures: String = user
+        .lines()
+        .filter(|l| l.starts_with("measure "))
+        .map(|l| format!("{l}\n"))
+        .collect();
     let truth = std::fs::read_to_string(dir.join("truth.calib")).unwrap();
-    std::fs::write(
-        dir.join("truth_measured.calib"),
-        truth + "\nmeasure heap.height from \"data/measurements.csv\"\n",
-    )
-    .unwrap();
+    std::fs::write(dir.join("truth_measured.calib"), truth + "\n" + &measures).unwrap();
     dir
 }
 
@@ -276,7 +351,12 @@ fn diagnose_case(case: &str, expect: Expect) -> Row {
                 c["effect"].as_str().unwrap_or("?"),
                 f2(&c["chi2_nu_after"]),
                 if c["refit"] == "failed" {
-                    " (probe failed)"
+                    " (probe failed at every range tried)"
+                } else if c["explanation"]
+                    .as_str()
+                    .is_some_and(|e| e.contains("after the refit failed"))
+                {
+                    " (refitted over a narrower range after a failed run)"
                 } else if c["converged"] == false {
                     " (unconverged)"
                 } else {
@@ -306,9 +386,23 @@ fn diagnose_case(case: &str, expect: Expect) -> Row {
         Expect::Outside if !mfe => Err("no model-form error found".into()),
         Expect::Outside if removing => Err(format!("a catalogue effect named: {top}")),
         Expect::Outside => Ok(()),
-        Expect::Effect(_) if !mfe => Err("no model-form error found".into()),
+        Expect::Effect(_) | Expect::Alone(_) | Expect::Separate(..) if !mfe => {
+            Err("no model-form error found".into())
+        }
         Expect::Effect(e) if top == e || set.contains(&e) => Ok(()),
-        Expect::Effect(_) => Err(format!("top {top}, indistinguishable {set:?}")),
+        Expect::Alone(e) | Expect::Separate(e, _) if top == e && set.is_empty() => Ok(()),
+        Expect::Separate(e, test) if set.contains(&e) => {
+            let r = &d["recommendation"];
+            if r["test"] == test && r["separation"].as_f64().unwrap_or(0.0) >= 2.0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "indistinguishable {set:?}, but the measurement recommended is not in `{test}` by 2 σ: {}",
+                    r["sentence"]
+                ))
+            }
+        }
+        _ => Err(format!("top {top}, indistinguishable {set:?}")),
     };
     // after the fix: candidate 1 applied, compared at its fitted point
     let after = if mfe && removing {
@@ -386,7 +480,7 @@ fn suite() {
         .collect();
     assert!(!rows.is_empty(), "the suite selected no case");
     let mut t = String::from(
-        "# The hidden-effect suite\n\nEach case of examples/hidden_*/: truth.calib generates data/measurements.csv with one\neffect the user's spec (user.calib) lacks. Produced by\n`CALIB_WRITE_TABLE=1 cargo test --release --test hidden_suite -- --ignored suite`\n(`calib diagnose user.calib`; with a model-form error that a candidate removes, the same\nagain with `--apply 1` (every run from the store) and `calib compare` of the applied spec\nat the candidate's fitted point; 2 jobs). χ²/ν before: the user's spec at its start point, then\nits free parameters re-fitted. Ranking: each candidate's χ²/ν after its refit (none when\nthe re-fitted model explains the measurements: nothing is probed). In hidden_wall and\nhidden_elongation the effect is in the generator but the heights do not show it (the\nuser's spec passes `compare` at its start): the right answer there is no claim.\n\n| case | hidden | verdict | ranking (χ²/ν after refit) | recommended measurement | χ²/ν before | χ²/ν after the fix | simulations | wall s | diagnosis right |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "# The hidden-effect suite\n\nEach case of examples/hidden_*/: truth.calib generates the measurements in data/ with one\neffect the user's spec (user.calib) lacks. Produced by\n`CALIB_WRITE_TABLE=1 cargo test --release --test hidden_suite -- --ignored suite`\n(`calib diagnose user.calib`; with a model-form error that a candidate removes, the same\nagain with `--apply 1` (every run from the store) and `calib compare` of the applied spec\nat the candidate's fitted point; 2 jobs). Two series: the heap heights on four pedestals\n(data/measurements.csv) and, in hidden_rolling and hidden_cohesion, the\ngrains left in a hopper 0.15 s after its gate drops (data/hopper.csv); in `CASE` the hopper\ntest is declared, not measured, and the diagnosis must name the effect or name the hopper\nas the measurement that separates the candidates (≥ 2 σ); `CASE+hopper` is the same study\nwith the hopper measured too, where it must name the effect alone. χ²/ν before: the user's spec at its start point, then its free\nparameters re-fitted. Ranking: each candidate's χ²/ν after its refit (none when the\nre-fitted model explains the measurements: nothing is probed). In hidden_wall and\nhidden_elongation the effect is in the generator but the measurements do not show\nit (the user's spec passes `compare` at its start): the right answer there is no claim.\n\n| case | hidden | verdict | ranking (χ²/ν after refit) | recommended measurement | χ²/ν before | χ²/ν after the fix | simulations | wall s | diagnosis right |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         t.push_str(&format!(
@@ -406,9 +500,26 @@ fn suite() {
             }
         ));
     }
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let commit = git(&["rev-parse", "--short", "HEAD"]).unwrap_or_else(|| "unknown".into());
+    let dirty =
+        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
     t.push_str(&format!(
-        "\nTotal wall time {:.0} s.\n",
-        started.elapsed().as_secs_f64()
+        "\nTotal wall time {:.0} s. Measured at commit {commit}{}.\n",
+        started.elapsed().as_secs_f64(),
+        if dirty {
+            " with uncommitted changes"
+        } else {
+            ""
+        }
     ));
     let target = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/hidden_suite.md");
     std::fs::write(&target, &t).unwrap();
@@ -422,4 +533,51 @@ fn suite() {
         .filter_map(|r| r.ok.as_ref().err().map(|e| format!("{}: {e}", r.case)))
         .collect();
     assert!(wrong.is_empty(), "{wrong:?}");
+}
+
+/// Seeds of the false-alarm measurement: the generator compared at its own values with
+/// study seeds 1 … N (its lab repeats used seed 907, so none of these runs repeats them).
+const ALARM_SEEDS: u64 = 20;
+
+/// The false-alarm rate of `calib compare` at the truth: in each case named in
+/// `CALIB_ALARM_CASES` (default: hidden_rolling, both series, and hidden_complete), the
+/// generator with the user's measurements attached, compared with study seeds 1 … 20.
+/// Prints the count of χ² p < 0.05 and fails when it exceeds 4 of 20 per case (the
+/// nominal 1 in 20 has P(≥ 5 of 20) = 0.016).
+#[test]
+#[ignore]
+fn false_alarms() {
+    let cases = std::env::var("CALIB_ALARM_CASES")
+        .unwrap_or_else(|_| "hidden_rolling,hidden_complete".into());
+    let mut report = Vec::new();
+    for case in cases.split(',') {
+        let dir = scratch(case);
+        let text = std::fs::read_to_string(dir.join("truth_measured.calib")).unwrap();
+        let mut alarms = 0;
+        let mut runs = 0;
+        let mut ps = Vec::new();
+        for seed in 1..=ALARM_SEEDS {
+            let spec = text.replacen("{ seed 907 }", &format!("{{ seed {seed} }}"), 1);
+            assert_ne!(spec, text, "{case}: truth.calib has no `{{ seed 907 }}`");
+            std::fs::write(dir.join("alarm.calib"), spec).unwrap();
+            let c = calib(&dir, &["compare", "alarm.calib"]);
+            let p = c["p_value"].as_f64().unwrap();
+            runs += c["runs"].as_u64().unwrap_or(0);
+            ps.push(format!("{p:.3}"));
+            if p < 0.05 {
+                alarms += 1;
+            }
+        }
+        let line = format!(
+            "{case}: {alarms} of {ALARM_SEEDS} seeds with χ² p < 0.05 ({:.1} runs per comparison; p = {})",
+            runs as f64 / ALARM_SEEDS as f64,
+            ps.join(" ")
+        );
+        eprintln!("{line}");
+        report.push((line, alarms));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    for (line, alarms) in &report {
+        assert!(*alarms <= 4, "{line}");
+    }
 }

@@ -168,6 +168,40 @@ fn param_line(name: &str, label: &str, range: &str) -> String {
     format!("parameter {name} \"{label}\" in {range}")
 }
 
+/// The candidate with its new parameter's range halved towards its start value (the
+/// effect off, or the spec's old value): a safer setting for a probe whose runs failed
+/// somewhere in the full range (an unstable simulation at an extreme). `None` when it has
+/// no new parameter or the range is already degenerate.
+pub fn narrowed(a: &Applied) -> Option<Applied> {
+    let (name, v) = a.new_parameter.as_ref()?;
+    let p = a.spec.parameters.get(name)?;
+    let (low, high) = (v - 0.5 * (v - p.low), v + 0.5 * (p.high - v));
+    if high <= low || !low.is_finite() || !high.is_finite() {
+        return None;
+    }
+    let mut b = a.clone();
+    let label = {
+        let q = b.spec.parameters.get_mut(name)?;
+        q.low = low;
+        q.high = high;
+        q.label.clone()
+    };
+    let (unit, f) = crate::plan::parameter_unit(&b.spec, name);
+    let show = |x: f64| format!("{}", (x / f * 1e6).round() / 1e6);
+    let range = if unit.is_empty() {
+        format!("{} .. {}", show(low), show(high))
+    } else {
+        format!("{} .. {} {unit}", show(low), show(high))
+    };
+    let head = format!("parameter {name} ");
+    for l in &mut b.spec_lines {
+        if l.starts_with(&head) {
+            *l = param_line(name, &label, &range);
+        }
+    }
+    Some(b)
+}
+
 fn absent(v: &Val) -> bool {
     *v == Val::Fixed(0.0)
 }
@@ -230,9 +264,19 @@ fn rolling(spec: &Spec) -> Result<Applied, String> {
     if pairs.is_empty() {
         return Err("no particle–particle interaction".into());
     }
+    // Rolling resistance is the grains' (their shape, their roughness): it acts at their
+    // contacts with walls too, where the spec has none there.
+    let walls: Vec<usize> = (0..spec.interactions.len())
+        .filter(|&k| {
+            wall_pair(spec, &spec.interactions[k])
+                && (spec.contact.rolling.is_none()
+                    || absent(&spec.interactions[k].rolling_friction))
+        })
+        .collect();
+    let pairs: Vec<usize> = pairs.into_iter().chain(walls).collect();
     let mut s = spec.clone();
     let name = fresh_name(spec, "mu_roll");
-    let label = "particle-particle rolling friction";
+    let label = "rolling friction of the grains";
     add_parameter(&mut s, &name, label, 0.0, 0.3, Dim::NONE, "");
     s.contact.rolling.get_or_insert(Rolling::ConstantTorque);
     for &k in &pairs {

@@ -244,6 +244,50 @@ fn round(x: f64) -> f64 {
     (x * 1e6).round() / 1e6
 }
 
+/// Mean, sd and count of each response over runs (those with at least two values).
+fn summarise(
+    runs: &[crate::run::execute::Done],
+    responses: &[String],
+) -> IndexMap<String, (f64, f64, usize)> {
+    responses
+        .iter()
+        .filter_map(|resp| {
+            let v: Vec<f64> = runs
+                .iter()
+                .filter_map(|d| d.record.response(resp))
+                .filter(|x| x.is_finite())
+                .collect();
+            (v.len() >= 2).then(|| {
+                let (m, s) = mean_sd(&v);
+                (resp.clone(), (m, s, v.len()))
+            })
+        })
+        .collect()
+}
+
+/// The largest |difference| of two models' predictions of `resp` at place `k` over its σ.
+fn separation(preds: &Predictions, k: usize, resp: &str, u: f64) -> f64 {
+    let mut sep: f64 = 0.0;
+    for a in 0..preds.len() {
+        for b in a + 1..preds.len() {
+            let (Some(pa), Some(pb)) = (preds[a][k].get(resp), preds[b][k].get(resp)) else {
+                continue;
+            };
+            let var = pa.1 * pa.1 / pa.2 as f64 + pb.1 * pb.1 / pb.2 as f64 + u * u;
+            let d = (pa.0 - pb.0).abs();
+            let s = if var > 0.0 {
+                d / var.sqrt()
+            } else if d > 0.0 {
+                f64::INFINITY
+            } else {
+                0.0
+            };
+            sep = sep.max(s);
+        }
+    }
+    sep
+}
+
 /// The measurement that separates `models` most (two or more), or `None` with fewer.
 pub fn recommend(
     spec: &Spec,
@@ -263,7 +307,7 @@ pub fn recommend(
         .iter()
         .map(|(t, a, _)| (t.clone(), a.clone()))
         .collect();
-    let reps = vec![r; groups.len()];
+    let mut reps = vec![r; groups.len()];
     // model → point → response → (mean, sd, n)
     let mut preds: Predictions = Vec::new();
     for m in models {
@@ -278,24 +322,11 @@ pub fn recommend(
         preds.push(
             done.iter()
                 .zip(&points)
-                .map(|(runs, (_, _, rs))| {
-                    rs.iter()
-                        .filter_map(|resp| {
-                            let v: Vec<f64> = runs
-                                .iter()
-                                .filter_map(|d| d.record.response(resp))
-                                .filter(|x| x.is_finite())
-                                .collect();
-                            (v.len() >= 2).then(|| {
-                                let (m, s) = mean_sd(&v);
-                                (resp.clone(), (m, s, v.len()))
-                            })
-                        })
-                        .collect()
-                })
+                .map(|(runs, (_, _, rs))| summarise(runs, rs))
                 .collect(),
         );
     }
+    let mut runs = models.len() * r * groups.len();
     // the expected uncertainty of a new measurement of a response: the mean u of its
     // measurements, else nothing beyond the simulated scatter
     let u_of = |test: &str, resp: &str| -> f64 {
@@ -313,33 +344,43 @@ pub fn recommend(
         }
     };
     let _ = noise;
-    let mut best: Option<(f64, usize, String)> = None;
-    for (k, (test, _, rs)) in points.iter().enumerate() {
-        for resp in rs {
-            let u = u_of(test, resp);
-            let mut sep: f64 = 0.0;
-            for a in 0..models.len() {
-                for b in a + 1..models.len() {
-                    let (Some(pa), Some(pb)) = (preds[a][k].get(resp), preds[b][k].get(resp))
-                    else {
-                        continue;
-                    };
-                    let var = pa.1 * pa.1 / pa.2 as f64 + pb.1 * pb.1 / pb.2 as f64 + u * u;
-                    let d = (pa.0 - pb.0).abs();
-                    let s = if var > 0.0 {
-                        d / var.sqrt()
-                    } else if d > 0.0 {
-                        f64::INFINITY
-                    } else {
-                        0.0
-                    };
-                    sep = sep.max(s);
+    let best_of = |preds: &Predictions| -> Option<(f64, usize, String)> {
+        let mut best: Option<(f64, usize, String)> = None;
+        for (k, (test, _, rs)) in points.iter().enumerate() {
+            for resp in rs {
+                let sep = separation(preds, k, resp, u_of(test, resp));
+                if sep.is_finite() && best.as_ref().is_none_or(|b| sep > b.0) {
+                    best = Some((sep, k, resp.clone()));
                 }
             }
-            if sep.is_finite() && best.as_ref().is_none_or(|b| sep > b.0) {
-                best = Some((sep, k, resp.clone()));
-            }
         }
+        best
+    };
+    let mut best = best_of(&preds);
+    // Adaptive replicates: while the most separating place is short of 2 σ, and its
+    // predictions rest on fewer runs than `max_replicates`, double its runs (for every
+    // model) and look again — a separation hidden by the scatter of three runs shows,
+    // and one that is not there stays below 2 σ with more runs.
+    while let Some((sep, k, _)) = &best {
+        let k = *k;
+        if *sep >= 2.0 || reps[k] >= sim.max_replicates {
+            break;
+        }
+        let more = (2 * reps[k]).min(sim.max_replicates);
+        for (m, p) in models.iter().zip(preds.iter_mut()) {
+            let done = compare::run_groups(
+                &m.spec,
+                &m.point,
+                sim,
+                &format!("separate {}", m.label),
+                &groups[k..=k],
+                &[more],
+            )?;
+            p[k] = summarise(&done[0], &points[k].2);
+        }
+        runs += models.len() * (more - reps[k]);
+        reps[k] = more;
+        best = best_of(&preds);
     }
     let Some((separation, k, resp)) = best else {
         return Ok(None);
@@ -392,6 +433,6 @@ pub fn recommend(
         separation,
         sentence,
         models: models.len(),
-        runs: models.len() * r * groups.len(),
+        runs,
     }))
 }

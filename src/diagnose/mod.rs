@@ -239,19 +239,63 @@ pub fn diagnose(
             }),
             m => m.search(p, iterations, sim, spec.study.seed),
         };
-        let (c, evals, r) = probe(
-            spec,
-            &a,
-            &re,
-            &free,
-            sim,
-            search.as_ref(),
-            &label,
-            &noise,
-            size_trend,
-        );
+        let run = |a: &catalogue::Applied| {
+            probe(
+                spec,
+                a,
+                &re,
+                &free,
+                sim,
+                search.as_ref(),
+                &label,
+                &noise,
+                size_trend,
+            )
+        };
+        let (mut c, evals, r) = run(&a);
         evaluations += evals;
         refit_runs += r;
+        // A probe whose runs failed (an unstable simulation at an extreme of the new
+        // parameter's range) is tried again over a range halved towards its start, at
+        // most PROBE_RETRIES times; the failures are said either way.
+        let mut tried = a;
+        let mut failures: Vec<String> = Vec::new();
+        while c.spec.is_none() && failures.len() < PROBE_RETRIES {
+            let Some(n) = catalogue::narrowed(&tried) else {
+                break;
+            };
+            failures.push(format!(
+                "over {}: {}",
+                range_of(&tried),
+                failure_reason(&c.explanation)
+            ));
+            let (c2, e2, r2) = run(&n);
+            evaluations += e2;
+            refit_runs += r2;
+            c = c2;
+            tried = n;
+        }
+        if !failures.is_empty() {
+            c.explanation = if c.spec.is_some() {
+                format!(
+                    "{}; refitted over {} after the refit failed {}",
+                    c.explanation,
+                    range_of(&tried),
+                    failures.join("; then ")
+                )
+            } else {
+                failures.push(format!(
+                    "over {}: {}",
+                    range_of(&tried),
+                    failure_reason(&c.explanation)
+                ));
+                format!(
+                    "{}; excluded: the probe failed at every range tried ({})",
+                    tried.physics,
+                    failures.join("; ")
+                )
+            };
+        }
         candidates.push(c);
     }
     candidates.sort_by(|x, y| x.misfit_after.total_cmp(&y.misfit_after));
@@ -402,6 +446,31 @@ pub fn diagnose(
         runs,
         simulations: sim.computed.load(std::sync::atomic::Ordering::Relaxed),
     })
+}
+
+/// A failed probe is retried over a narrower range at most this many times.
+pub const PROBE_RETRIES: usize = 2;
+
+/// The new parameter's range of a candidate, in its unit ("0.05 .. 0.95").
+fn range_of(a: &catalogue::Applied) -> String {
+    match &a.new_parameter {
+        Some((n, _)) => {
+            let p = &a.spec.parameters[n];
+            format!(
+                "{n} {} .. {}",
+                in_unit(&a.spec, n, p.low),
+                in_unit(&a.spec, n, p.high)
+            )
+        }
+        None => "its range".into(),
+    }
+}
+
+/// What made a probe fail, from its explanation.
+fn failure_reason(explanation: &str) -> &str {
+    explanation
+        .split_once("the probe failed: ")
+        .map_or(explanation, |x| x.1)
 }
 
 /// `x` in the unit of parameter `name`'s range, with the unit.

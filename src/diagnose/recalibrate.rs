@@ -271,7 +271,18 @@ impl Search for Calibrator {
             let cal = crate::calibrate::calibrate(&problem, &mut ev, &opts)?;
             spent += cal.runs_used;
             let hopeful = cal.solution_set.fraction > 0.0 || cal.probability >= DECIDED_P;
-            if cal.verified || !hopeful || stage >= self.extensions {
+            // A point the calibrator verified (its three runs met every measurement
+            // within the calibrator's tolerance) is scored on the diagnosis's yardstick
+            // (the compared model's replicate plan and noise); when that still leaves a
+            // significant misfit the search is extended like an open one, since the
+            // verification was looser than the test the verdict applies.
+            let yardstick_fails = cal.verified && stage < self.extensions && {
+                let z = f.z(&to_box(&cal.point))?;
+                let nu = z.len().saturating_sub(p).max(1);
+                let chi2: f64 = z.iter().map(|v| v * v).sum();
+                compare::chi2_upper_p(chi2, nu as f64) < crate::diagnose::MISFIT_P
+            };
+            if (cal.verified && !yardstick_fails) || !hopeful || stage >= self.extensions {
                 f.solution_ranges(
                     cal.solution_set
                         .ranges
@@ -295,7 +306,9 @@ impl Search for Calibrator {
                 let settled = matches!(c, Convergence::Decided { .. })
                     && predicted_chi2(&cal, &problem.targets) >= f.best();
                 f.converged(c);
-                if !settled {
+                // (a verified point was scored above, unless this is the last stage)
+                let scored = cal.verified && stage < self.extensions;
+                if !settled && !scored {
                     f.z(&to_box(&cal.point))?;
                 }
                 return Ok(spent);
