@@ -626,4 +626,30 @@ test heap {
         let (off, _) = spread(&spec, 0.0).unwrap();
         assert_eq!(off.particles, spec.particles);
     }
+
+    /// A retried probe's range is halved towards its start, in the spec and in its
+    /// parameter line: restitution 0.05 … 0.95 from 0.3 becomes 0.175 … 0.625 (exact
+    /// to 1e-12), and the lines check.
+    #[test]
+    fn a_narrowed_probe_halves_its_range_towards_the_start() {
+        let (spec, d) = check(SPEC, &NoFiles);
+        let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
+        let a = restitution(&spec).unwrap();
+        let b = narrowed(&a).unwrap();
+        let p = &b.spec.parameters["e_pp"];
+        assert!(
+            (p.low - 0.175).abs() < 1e-12 && (p.high - 0.625).abs() < 1e-12,
+            "{p:?}"
+        );
+        assert_eq!(
+            b.spec_lines[0],
+            "parameter e_pp \"particle-particle restitution\" in 0.175 .. 0.625"
+        );
+        let c = narrowed(&b).unwrap();
+        let q = &c.spec.parameters["e_pp"];
+        assert!(
+            (q.low - 0.2375).abs() < 1e-12 && (q.high - 0.4625).abs() < 1e-12,
+            "{q:?}"
+        );
+    }
 }
