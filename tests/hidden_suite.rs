@@ -472,6 +472,19 @@ fn suite() {
             CASES.iter().map(|(c, _)| *c).collect::<Vec<_>>()
         );
     }
+    // the commit measured: the one the suite starts at
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let commit = git(&["rev-parse", "--short", "HEAD"]).unwrap_or_else(|| "unknown".into());
+    let dirty =
+        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
     let started = std::time::Instant::now();
     let rows: Vec<Row> = CASES
         .iter()
@@ -500,18 +513,6 @@ fn suite() {
             }
         ));
     }
-    let git = |args: &[&str]| {
-        Command::new("git")
-            .args(args)
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    let commit = git(&["rev-parse", "--short", "HEAD"]).unwrap_or_else(|| "unknown".into());
-    let dirty =
-        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
     t.push_str(&format!(
         "\nTotal wall time {:.0} s. Measured at commit {commit}{}.\n",
         started.elapsed().as_secs_f64(),
