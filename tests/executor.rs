@@ -336,3 +336,45 @@ fn a_change_to_any_scene_field_changes_the_run_hash() {
         assert_ne!(store::run_hash(&edited, &r, ""), hash, "`{from}` → `{to}`");
     }
 }
+
+/// A mesh body's run is named by its file's bytes, not only its path: the same STL read
+/// twice names the same run, one vertex moved by 1 mm under the same name names another,
+/// and a run handed bytes other than those it was named by is refused.
+#[test]
+fn a_changed_mesh_file_under_the_same_path_changes_the_run_hash() {
+    use calib::cli::files::{load, load_meshes};
+    use calib::run::{self, builtin, store};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let dir = std::env::temp_dir().join(format!("calib-mesh-hash-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("data")).expect("temp dir");
+    let spec_path = dir.join("hopper_discharge.calib");
+    std::fs::copy(root.join("hopper_discharge.calib"), &spec_path).expect("spec");
+    let stl = std::fs::read_to_string(root.join("data/hopper.stl")).expect("stl");
+    let named = |text: &str| {
+        std::fs::write(dir.join("data/hopper.stl"), text).expect("write stl");
+        let (mut spec, _) = load(&spec_path, &Default::default()).expect("checks");
+        let meshes = load_meshes(&mut spec, &spec_path).expect("meshes");
+        let req = run::request(&spec, "discharge", &[], &[], 1, &spec.study.fidelity)
+            .expect("request");
+        (store::run_hash(&spec, &req, ""), spec, req, meshes)
+    };
+    let (hash, spec, req, _) = named(&stl);
+    assert_eq!(named(&stl).0, hash, "the same bytes name the same run");
+    // Move the first vertex's x by 1 (the file's unit is mm: `scale 1 mm`).
+    let vertex = stl.find("vertex").expect("a vertex");
+    let number = vertex + "vertex".len();
+    let rest = stl[number..].trim_start();
+    let x_at = stl.len() - rest.len();
+    let x_len = rest.find(char::is_whitespace).expect("x");
+    let x: f64 = rest[..x_len].parse().expect("x is a number");
+    let moved = format!("{}{}{}", &stl[..x_at], x + 1.0, &stl[x_at + x_len..]);
+    assert_ne!(moved, stl);
+    let (moved_hash, _, _, moved_meshes) = named(&moved);
+    assert_ne!(moved_hash, hash, "a changed mesh file names another run");
+    // The spec stamped with the first file, handed the second: refused, not run.
+    let e = builtin::scene(&spec, &req, &moved_meshes)
+        .err()
+        .expect("stale bytes are refused");
+    assert!(e.to_string().contains("not the file the run is named by"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

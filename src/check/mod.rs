@@ -336,6 +336,7 @@ impl<'a> Checker<'a> {
             tests,
             measurements,
             design,
+            mesh_digests: IndexMap::new(),
         })
     }
 

@@ -22,6 +22,12 @@ pub struct Spec {
     pub tests: IndexMap<String, Test>,
     pub measurements: Vec<Measurement>,
     pub design: Vec<Stage>,
+    /// The bytes of the files the mesh bodies read, by path, as their SHA-256 (hex):
+    /// stamped by whoever reads the files (the command line's `load_meshes`), empty until
+    /// then. A run's identity includes them, so a changed STL under the same name is
+    /// another run; a run whose mesh bytes are not these is refused.
+    #[serde(skip)]
+    pub mesh_digests: IndexMap<String, String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

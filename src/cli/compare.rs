@@ -123,8 +123,8 @@ fn from_report(spec: &Spec, path: &Path) -> Result<Vec<(String, f64)>, String> {
 }
 
 pub fn setup(c: &Common) -> Result<Setup, ExitCode> {
-    let (spec, source) = load(&c.file, &crate::check::Options::default())?;
-    let meshes = load_meshes(&spec, &c.file)?;
+    let (mut spec, source) = load(&c.file, &crate::check::Options::default())?;
+    let meshes = load_meshes(&mut spec, &c.file)?;
     if spec.measurements.is_empty() {
         return Err(err_exit(
             "the spec has no measurements: add `measure TEST.RESPONSE = VALUE ± SD` lines",

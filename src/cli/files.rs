@@ -58,8 +58,12 @@ pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCo
     spec.map(|s| (s, source)).ok_or(ExitCode::from(1))
 }
 
-/// The STL files of the spec's mesh bodies.
-pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Meshes, ExitCode> {
+/// The STL files of the spec's mesh bodies; their digests are stamped into the spec
+/// ([`Spec::mesh_digests`]), so the runs' identities name the bytes read.
+pub fn load_meshes(
+    spec: &mut Spec,
+    path: &Path,
+) -> Result<crate::run::builtin::Meshes, ExitCode> {
     let mut meshes = crate::run::builtin::Meshes::new();
     for t in spec.tests.values() {
         for b in t.bodies.values() {
@@ -68,6 +72,8 @@ pub fn load_meshes(spec: &Spec, path: &Path) -> Result<crate::run::builtin::Mesh
                     eprintln!("error: cannot read mesh {p}: {e}");
                     ExitCode::from(2)
                 })?;
+                spec.mesh_digests
+                    .insert(p.clone(), crate::run::store::digest(&bytes));
                 meshes.insert(p.clone(), bytes);
             }
         }

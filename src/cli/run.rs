@@ -138,11 +138,11 @@ fn writable(dir: &Path) -> Result<(), String> {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, source) = match load(&args.campaign.file, &args.engine.check_options()) {
+    let (mut spec, source) = match load(&args.campaign.file, &args.engine.check_options()) {
         Ok(s) => s,
         Err(c) => return c,
     };
-    let meshes = match load_meshes(&spec, &args.campaign.file) {
+    let meshes = match load_meshes(&mut spec, &args.campaign.file) {
         Ok(m) => m,
         Err(c) => return c,
     };

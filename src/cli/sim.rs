@@ -184,10 +184,15 @@ fn ticker(clock: &crate::dem::Clock, done: &std::sync::atomic::AtomicBool, start
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let spec = match super::files::load(&args.file, &args.engine.check_options()) {
+    let mut spec = match super::files::load(&args.file, &args.engine.check_options()) {
         Ok((s, _)) => s,
         Err(code) => return code,
     };
+    let meshes = match super::files::load_meshes(&mut spec, &args.file) {
+        Ok(m) => m,
+        Err(code) => return code,
+    };
+    let spec = spec;
     let Some(test) = args
         .test
         .clone()
@@ -235,10 +240,6 @@ pub fn run(args: &Args) -> ExitCode {
             eprintln!("error: {e}");
             return ExitCode::from(1);
         }
-    };
-    let meshes = match super::files::load_meshes(&spec, &args.file) {
-        Ok(m) => m,
-        Err(code) => return code,
     };
     let engine = match &t.backend {
         check::Backend::Liggghts(l) => format!("LIGGGHTS, {} process(es)", l.processes),

@@ -29,11 +29,11 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> ExitCode {
-    let (spec, _) = match super::files::load(&args.spec, &args.engine.check_options()) {
+    let (mut spec, _) = match super::files::load(&args.spec, &args.engine.check_options()) {
         Ok(s) => s,
         Err(c) => return c,
     };
-    let meshes = match super::files::load_meshes(&spec, &args.spec) {
+    let meshes = match super::files::load_meshes(&mut spec, &args.spec) {
         Ok(m) => m,
         Err(c) => return c,
     };

@@ -344,7 +344,9 @@ impl Store for MemoryStore {
 
 /// What a run's identity is computed from. Bumped when that changes, so no stored run is
 /// mistaken for one named the new way (2: the lowered scene replaced the hand-picked
-/// materials, particles, contact model and interactions).
+/// materials, particles, contact model and interactions). Naming a mesh body by its
+/// file's bytes as well as its path (`MeshFile::sha256`) needed no bump: it changed only
+/// the identities of mesh bodies, and into texts no earlier identity could have had.
 pub const IDENTITY_VERSION: u32 = 2;
 
 #[derive(Serialize)]
@@ -387,9 +389,15 @@ pub fn run_hash(spec: &Spec, req: &RunRequest, extra: &str) -> String {
         extra,
     };
     // serde_json writes floats in shortest round-trip form: the encoding is canonical.
-    let bytes = serde_json::to_vec(&id).unwrap_or_default();
-    let digest = Sha256::digest(&bytes);
-    digest.iter().map(|b| format!("{b:02x}")).collect()
+    digest(&serde_json::to_vec(&id).unwrap_or_default())
+}
+
+/// The SHA-256 of `bytes`, in hex: a run's identity, a mesh file's content.
+pub fn digest(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 #[cfg(test)]

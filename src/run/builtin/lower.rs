@@ -21,18 +21,21 @@ pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, Ru
 }
 
 /// The scene of a request as its identity sees it ([`crate::run::store::run_hash`]): the
-/// very lowering of [`scene`], except that a mesh body is its file and scale (the bytes
-/// are read by the command line, after the run is named).
+/// very lowering of [`scene`], except that a mesh body is its file, the SHA-256 of the
+/// file's bytes ([`Spec::mesh_digests`]) and its scale, not its triangles.
 pub fn identity_scene(spec: &Spec, req: &RunRequest) -> Result<Scene, RunError> {
     lower(spec, req, None)
 }
 
-/// A mesh body in an identity scene: the file it is read from and its scale. Never
-/// simulated: it has no contacts and no extent.
+/// A mesh body in an identity scene: the file it is read from, its bytes' SHA-256 (`None`
+/// while the spec's meshes are unread) and its scale. Never simulated: it has no contacts
+/// and no extent.
 #[derive(Debug)]
 struct MeshFile {
     #[allow(dead_code)] // read through Debug, by the identity
     path: String,
+    #[allow(dead_code)]
+    sha256: Option<String>,
     #[allow(dead_code)]
     scale: f64,
 }
@@ -151,12 +154,22 @@ fn lower(spec: &Spec, req: &RunRequest, meshes: Option<&Meshes>) -> Result<Scene
             BodyShape::Mesh { path, scale } => match meshes {
                 None => Arc::new(MeshFile {
                     path: path.clone(),
+                    sha256: spec.mesh_digests.get(path).cloned(),
                     scale: *scale,
                 }),
                 Some(meshes) => {
                     let bytes = meshes.get(path).ok_or_else(|| {
                         RunError::Lower(format!("body `{name}`: mesh `{path}` was not loaded"))
                     })?;
+                    // The run is named by the bytes stamped in the spec: run no others.
+                    if let Some(named) = spec.mesh_digests.get(path) {
+                        if crate::run::store::digest(bytes) != *named {
+                            return Err(RunError::Lower(format!(
+                                "body `{name}`: mesh `{path}` is not the file the run is \
+                                 named by (it changed after it was read)"
+                            )));
+                        }
+                    }
                     Arc::new(
                         Mesh::from_stl(bytes, *scale)
                             .map_err(|e| RunError::Lower(format!("body `{name}`: {e}")))?,
