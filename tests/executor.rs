@@ -354,8 +354,8 @@ fn a_changed_mesh_file_under_the_same_path_changes_the_run_hash() {
         std::fs::write(dir.join("data/hopper.stl"), text).expect("write stl");
         let (mut spec, _) = load(&spec_path, &Default::default()).expect("checks");
         let meshes = load_meshes(&mut spec, &spec_path).expect("meshes");
-        let req = run::request(&spec, "discharge", &[], &[], 1, &spec.study.fidelity)
-            .expect("request");
+        let req =
+            run::request(&spec, "discharge", &[], &[], 1, &spec.study.fidelity).expect("request");
         (store::run_hash(&spec, &req, ""), spec, req, meshes)
     };
     let (hash, spec, req, _) = named(&stl);
@@ -375,6 +375,9 @@ fn a_changed_mesh_file_under_the_same_path_changes_the_run_hash() {
     let e = builtin::scene(&spec, &req, &moved_meshes)
         .err()
         .expect("stale bytes are refused");
-    assert!(e.to_string().contains("not the file the run is named by"), "{e}");
+    assert!(
+        e.to_string().contains("not the file the run is named by"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -60,10 +60,7 @@ pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCo
 
 /// The STL files of the spec's mesh bodies; their digests are stamped into the spec
 /// ([`Spec::mesh_digests`]), so the runs' identities name the bytes read.
-pub fn load_meshes(
-    spec: &mut Spec,
-    path: &Path,
-) -> Result<crate::run::builtin::Meshes, ExitCode> {
+pub fn load_meshes(spec: &mut Spec, path: &Path) -> Result<crate::run::builtin::Meshes, ExitCode> {
     let mut meshes = crate::run::builtin::Meshes::new();
     for t in spec.tests.values() {
         for b in t.bodies.values() {
