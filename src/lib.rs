@@ -11,6 +11,7 @@
 pub mod calibrate;
 pub mod check;
 pub mod cli;
+pub mod csv;
 pub mod dem;
 pub mod diagnose;
 pub mod diagnostics;

@@ -3,7 +3,7 @@
 mod stats_common;
 use stats_common::{bbd_ranges, rows, table};
 
-use calib::cli::csv;
+use calib::csv;
 use calib::doe::{self, Direction, Range, PB_SIZES};
 
 #[test]

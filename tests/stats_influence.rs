@@ -7,7 +7,7 @@
 mod stats_common;
 use stats_common::{bbd_ranges, names, rows, table, EQ13};
 
-use calib::cli::csv;
+use calib::csv;
 use calib::doe;
 use calib::stats::{self, FitOptions, Model};
 

@@ -5,7 +5,7 @@
 mod stats_common;
 use stats_common::{bbd_ranges, names, rows, table, EQ13};
 
-use calib::cli::csv;
+use calib::csv;
 use calib::doe::{self, Range};
 use calib::stats::{
     self, Curvature, FitOptions, Goal, Model, OptimizeOptions, ResponseGoal, Surface,

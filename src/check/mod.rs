@@ -5,10 +5,11 @@
 mod design;
 mod items;
 mod liggghts;
+mod measure;
 pub mod preflight;
 mod sizes;
 pub mod spec;
-mod tests;
+mod test_block;
 mod values;
 
 pub use spec::*;

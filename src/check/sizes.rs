@@ -311,7 +311,7 @@ impl Checker<'_> {
 
 /// `size [UNIT], mass [%]` (or `number`) rows → (size in m, share) and whether by mass.
 fn parse_sieve(text: &str) -> Result<(Vec<(f64, f64)>, bool), String> {
-    let (header, rows) = super::tests::parse_table(text)?;
+    let (header, rows) = crate::csv::numeric(text)?;
     let col = |want: &str| {
         header
             .iter()

@@ -2,7 +2,7 @@
 //! Design-Expert style analysis (ANOVA, fit statistics, coefficients, equation,
 //! diagnostics) as text or JSON.
 
-use super::csv;
+use crate::csv;
 use crate::doe::{self, Range};
 use crate::stats::{self, Curvature, Fit, FitOptions, Model};
 use std::process::ExitCode;

@@ -5,7 +5,6 @@ pub mod bench;
 pub mod bench_calibrate;
 pub mod check;
 pub mod compare;
-pub mod csv;
 pub mod design;
 pub mod diagnose;
 pub mod files;

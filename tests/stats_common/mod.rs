@@ -2,7 +2,7 @@
 //! copied into `tests/data/` (from `shared/data/sugarcane/`).
 #![allow(dead_code)]
 
-use calib::cli::csv;
+use calib::csv;
 use calib::doe::Range;
 
 /// A CSV from `tests/data/`.

@@ -396,7 +396,7 @@ impl Checker<'_> {
                         );
                         return None;
                     };
-                    match parse_table(&content) {
+                    match crate::csv::numeric(&content) {
                         Ok((columns, rows)) => {
                             let rows = rows.into_iter().map(|(_, r)| r).collect();
                             tables.insert(
@@ -1920,50 +1920,4 @@ fn body_contains(b: &Body, p: [f64; 3], at: &dyn Fn(&Val) -> Option<f64>) -> boo
             _ => true,
         },
     }
-}
-
-/// A numeric CSV table: a header of names, then rows of finite numbers, each with its
-/// 1-based line number (blank lines and `#` comments skipped). Errors name the line and
-/// column.
-pub(super) type Table = (Vec<String>, Vec<(usize, Vec<f64>)>);
-
-pub(super) fn parse_table(text: &str) -> Result<Table, String> {
-    // A byte-order mark (spreadsheets write one) is no part of the header.
-    let text = text.strip_prefix(crate::syntax::BOM).unwrap_or(text);
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let Some((_, header)) = lines.next() else {
-        return Err("the file is empty".into());
-    };
-    let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
-    let mut rows = Vec::new();
-    for (i, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        if cells.len() != columns.len() {
-            return Err(format!(
-                "line {}: {} cells where the header has {}",
-                i + 1,
-                cells.len(),
-                columns.len()
-            ));
-        }
-        let row = cells
-            .iter()
-            .zip(&columns)
-            .map(|(c, name)| match c.parse::<f64>() {
-                Ok(x) if x.is_finite() => Ok(x),
-                _ => Err(format!(
-                    "line {}, column `{name}`: `{c}` is not a finite number",
-                    i + 1
-                )),
-            })
-            .collect::<Result<Vec<f64>, String>>()?;
-        rows.push((i + 1, row));
-    }
-    if rows.is_empty() {
-        return Err("the table has a header but no rows".into());
-    }
-    Ok((columns, rows))
 }

@@ -1,6 +1,9 @@
-//! A small CSV reader for the `fit` command: comma-separated, first line is the
-//! header, fields may be quoted with `"` (a doubled `""` inside is a quote),
-//! blank lines are skipped, surrounding spaces are trimmed.
+//! The one CSV reader: comma-separated, the first line is the header, fields may be
+//! quoted with `"` (a doubled `""` inside is a quote), blank lines are skipped,
+//! surrounding spaces are trimmed, a byte-order mark is dropped. [`parse`] reads any table
+//! as text (`calib fit`); [`numeric`] reads a table of finite numbers and skips `#`
+//! comment lines (the checker's measurement and size-distribution files). Pure: the
+//! callers read the files.
 
 /// A parsed table; `lines[i]` is the 1-based file line of `rows[i]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +63,12 @@ fn split_line(line: &str, lineno: usize) -> Result<Vec<String>, String> {
 
 /// Parses CSV text.
 pub fn parse(text: &str) -> Result<Table, String> {
+    read(text, false)
+}
+
+/// The table of `text`; with `comments`, lines whose first non-blank character is `#`
+/// are skipped like blank ones.
+fn read(text: &str, comments: bool) -> Result<Table, String> {
     let mut headers: Option<Vec<String>> = None;
     let mut rows = Vec::new();
     let mut lines = Vec::new();
@@ -68,7 +77,7 @@ pub fn parse(text: &str) -> Result<Table, String> {
     for (i, raw) in text.lines().enumerate() {
         let lineno = i + 1;
         let line = raw.trim_end_matches('\r');
-        if line.trim().is_empty() {
+        if line.trim().is_empty() || (comments && line.trim_start().starts_with('#')) {
             continue;
         }
         let fields = split_line(line, lineno)?;
@@ -88,7 +97,7 @@ pub fn parse(text: &str) -> Result<Table, String> {
             Some(h) => {
                 if fields.len() != h.len() {
                     return Err(format!(
-                        "line {lineno}: {} fields, but the header has {}",
+                        "line {lineno}: {} cells where the header has {}",
                         fields.len(),
                         h.len()
                     ));
@@ -130,6 +139,33 @@ pub fn column(table: &Table, name: &str) -> Result<Vec<f64>, String> {
         .collect()
 }
 
+/// A numeric table: a header of names, then rows of finite numbers, each with its 1-based
+/// line number.
+pub type Numeric = (Vec<String>, Vec<(usize, Vec<f64>)>);
+
+/// A table of finite numbers (`#` comment lines skipped); errors name the line and column.
+pub fn numeric(text: &str) -> Result<Numeric, String> {
+    let table = read(text, true)?;
+    let mut rows = Vec::new();
+    for (cells, &line) in table.rows.iter().zip(&table.lines) {
+        let row = cells
+            .iter()
+            .zip(&table.headers)
+            .map(|(c, name)| match c.parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(x),
+                _ => Err(format!(
+                    "line {line}, column `{name}`: `{c}` is not a finite number"
+                )),
+            })
+            .collect::<Result<Vec<f64>, String>>()?;
+        rows.push((line, row));
+    }
+    if rows.is_empty() {
+        return Err("the table has a header but no rows".into());
+    }
+    Ok((table.headers, rows))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,5 +181,24 @@ mod tests {
         assert!(e.contains("line 2"), "{e}");
         assert!(column(&t, "zz").unwrap_err().contains("no column 'zz'"));
         assert!(parse("a,b\n1\n").unwrap_err().contains("line 2"));
+    }
+
+    #[test]
+    fn numeric_tables_skip_comments_and_name_bad_cells() {
+        let (h, rows) =
+            numeric("\u{feff}# made by hand\nx [mm], value\n\n1, 2.5\n # note\n3,4\n").unwrap();
+        assert_eq!(h, ["x [mm]", "value"]);
+        assert_eq!(rows, [(3, vec![1.0, 2.5]), (6, vec![3.0, 4.0])]);
+        let e = numeric("a,b\n1,inf\n").unwrap_err();
+        assert_eq!(e, "line 2, column `b`: `inf` is not a finite number");
+        assert_eq!(
+            numeric("a,b\n1\n").unwrap_err(),
+            "line 2: 1 cells where the header has 2"
+        );
+        assert_eq!(numeric("# only\n").unwrap_err(), "the file is empty");
+        assert_eq!(
+            numeric("a\n").unwrap_err(),
+            "the table has a header but no rows"
+        );
     }
 }
