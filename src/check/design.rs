@@ -2,7 +2,7 @@
 
 use super::spec::*;
 use super::{Bounds, Checker};
-use crate::diagnostics::{did_you_mean, Code, Diagnostic};
+use crate::diagnostics::{Code, Diagnostic};
 use crate::span::Span;
 use crate::syntax::ast::{self, Item, ValueKind};
 use crate::units::Dim;
@@ -82,12 +82,11 @@ impl Checker<'_> {
                     format!("unknown design stage `{key}`"),
                 )
                 .label("not a stage");
-                d = match did_you_mean(key, ORDER) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help(
-                        "stages, in order: screen, climb, surface, optimise, calibrate, verify",
-                    ),
-                };
+                d = d.did_you_mean(
+                    key,
+                    ORDER,
+                    "stages, in order: screen, climb, surface, optimise, calibrate, verify",
+                );
                 self.err(d);
                 continue;
             };
@@ -161,10 +160,11 @@ impl Checker<'_> {
                     format!("unknown {stage} method `{}`", c.name.name),
                 )
                 .label("not a method");
-                d = match did_you_mean(&c.name.name, names.iter().copied()) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help(format!("{stage} methods: {}", names.join(", "))),
-                };
+                d = d.did_you_mean(
+                    &c.name.name,
+                    names.iter().copied(),
+                    format!("{stage} methods: {}", names.join(", ")),
+                );
                 self.err(d);
                 None
             }

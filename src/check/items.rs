@@ -2,7 +2,7 @@
 
 use super::spec::*;
 use super::{Bounds, Checker, Refs};
-use crate::diagnostics::{did_you_mean, Code, Diagnostic};
+use crate::diagnostics::{Code, Diagnostic};
 use crate::span::Span;
 use crate::syntax::ast::{self, Item, ValueKind};
 use crate::syntax::vocabulary::{words, Place};
@@ -478,10 +478,11 @@ impl Checker<'_> {
                     format!("unknown particle shape `{other}`"),
                 )
                 .label("not a shape");
-                d = match did_you_mean(other, ["sphere", "cylinder", "clump"]) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help("shapes: sphere, cylinder, clump"),
-                };
+                d = d.did_you_mean(
+                    other,
+                    ["sphere", "cylinder", "clump"],
+                    "shapes: sphere, cylinder, clump",
+                );
                 self.err(d);
                 None
             }
@@ -596,10 +597,11 @@ impl Checker<'_> {
                     format!("unknown argument `{}` of {what}", k.name),
                 )
                 .label("not an argument here");
-                d = match did_you_mean(&k.name, allowed.iter().copied()) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help(format!("{what} takes: {}", allowed.join(", "))),
-                };
+                d = d.did_you_mean(
+                    &k.name,
+                    allowed.iter().copied(),
+                    format!("{what} takes: {}", allowed.join(", ")),
+                );
                 self.err(d);
             } else if seen.contains(&k.name.as_str()) {
                 self.err(
@@ -625,10 +627,13 @@ impl Checker<'_> {
             };
             if let Some(f) = first {
                 self.err(
-                    Diagnostic::new(Code::Duplicate, *span, "a spec has one `contact` line")
-                        .label("second contact model")
-                        .also(f, "first here")
-                        .help("combine them: `contact hertz_mindlin + rolling(constant_torque) + jkr`"),
+                    Diagnostic::new_given_twice(
+                        "a spec has one `contact` line",
+                        *span,
+                        "second contact model",
+                        f,
+                    )
+                    .help("combine them: `contact hertz_mindlin + rolling(constant_torque) + jkr`"),
                 );
                 continue;
             }
@@ -710,10 +715,11 @@ impl Checker<'_> {
                             format!("unknown contact effect `{other}`"),
                         )
                         .label("not an effect");
-                        d = match did_you_mean(other, ["rolling", "jkr"]) {
-                            Some(s) => d.help(format!("did you mean `{s}`?")),
-                            None => d.help("effects: rolling(constant_torque | epsd), jkr"),
-                        };
+                        d = d.did_you_mean(
+                            other,
+                            ["rolling", "jkr"],
+                            "effects: rolling(constant_torque | epsd), jkr",
+                        );
                         self.err(d);
                         ok = false;
                     }
@@ -740,12 +746,7 @@ impl Checker<'_> {
         tests: &IndexMap<String, Test>,
         contact: &Option<Contact>,
     ) -> Vec<Interaction> {
-        const KEYS: [&str; 4] = [
-            "restitution",
-            "static_friction",
-            "rolling_friction",
-            "surface_energy",
-        ];
+        let keys = InteractionKey::ALL.map(InteractionKey::name);
         type Vals = [Option<Val>; 4];
         let mut given: IndexMap<(String, String), (Vals, Span)> = IndexMap::new();
         let mut default: Option<(Vals, Span)> = None;
@@ -769,32 +770,27 @@ impl Checker<'_> {
                 Some((a, b)) => format!("interaction `{} ~ {}`", a.name, b.name),
                 None => "interaction default".to_string(),
             };
-            let props = self.props(block, &KEYS, &what);
+            let props = self.props(block, &keys, &what);
             let pair_label = match pair {
                 Some((a, b)) => format!("{} ~ {}", a.name, b.name),
                 None => "default".to_string(),
             };
             let mut vals: Vals = [None, None, None, None];
-            let wrote = KEYS.map(|k| props.get(k).is_some());
-            let specs = [
-                (Dim::NONE, Bounds::RESTITUTION, "restitution"),
-                (Dim::NONE, Bounds::NON_NEGATIVE, "static friction"),
-                (Dim::NONE, Bounds::NON_NEGATIVE, "rolling friction"),
-                (Dim::SURFACE_ENERGY, Bounds::NON_NEGATIVE, "surface energy"),
-            ];
-            for (i, key) in KEYS.iter().enumerate() {
-                if let Some(p) = props.get(key) {
-                    let (dim, bounds, w) = specs[i];
+            let wrote = keys.map(|k| props.get(k).is_some());
+            for key in InteractionKey::ALL {
+                let i = key as usize;
+                if let Some(p) = props.get(key.name()) {
+                    let (dim, bounds) = key.quantity();
                     vals[i] = self.val(
                         &p.value,
                         dim,
                         bounds,
-                        &format!("{pair_label} {w}"),
+                        &format!("{pair_label} {}", key.words()),
                         Refs::Params,
                     );
                     if let (Some(c), Some(v)) = (contact, &vals[i]) {
                         let active = *v != Val::Fixed(0.0);
-                        if active && i == 3 && !c.jkr {
+                        if active && key == InteractionKey::SurfaceEnergy && !c.jkr {
                             self.err(
                                 Diagnostic::new(
                                     Code::EffectNotEnabled,
@@ -805,7 +801,7 @@ impl Checker<'_> {
                                 .help("add `+ jkr` to the `contact` line, or remove this line"),
                             );
                         }
-                        if active && i == 2 && c.rolling.is_none() {
+                        if active && key == InteractionKey::RollingFriction && c.rolling.is_none() {
                             self.err(
                                 Diagnostic::new(Code::EffectNotEnabled, p.key.span, "rolling friction has no effect without a rolling-resistance model")
                                     .label("ignored by the contact model")
@@ -818,13 +814,12 @@ impl Checker<'_> {
             let Some((a, b)) = pair else {
                 if let Some((_, first)) = &default {
                     self.err(
-                        Diagnostic::new(
-                            Code::Duplicate,
-                            *span,
+                        Diagnostic::new_given_twice(
                             "`interaction default` is given twice",
+                            *span,
+                            "second default",
+                            *first,
                         )
-                        .label("second default")
-                        .also(*first, "first here")
                         .help("keep one"),
                     );
                 } else {
@@ -854,13 +849,12 @@ impl Checker<'_> {
             };
             if let Some((_, first)) = given.get(&key) {
                 self.err(
-                    Diagnostic::new(
-                        Code::Duplicate,
-                        *span,
+                    Diagnostic::new_given_twice(
                         format!("interaction `{} ~ {}` is given twice", key.0, key.1),
+                        *span,
+                        "second definition",
+                        *first,
                     )
-                    .label("second definition")
-                    .also(*first, "first here")
                     .help("`a ~ b` and `b ~ a` are the same pair: keep one"),
                 );
                 continue;
@@ -925,13 +919,14 @@ impl Checker<'_> {
                     }
                 }
             }
-            // Without a value anywhere, rolling friction and surface energy are 0.
-            for i in [2, 3] {
-                if vals[i].is_none() {
-                    vals[i] = Some(Val::Fixed(0.0));
-                }
+            // Without a value anywhere, the effects a contact model may leave out are 0.
+            for key in InteractionKey::ALL
+                .into_iter()
+                .filter(|k| k.zero_unless_given())
+            {
+                vals[key as usize].get_or_insert(Val::Fixed(0.0));
             }
-            let missing: Vec<&str> = KEYS
+            let missing: Vec<&str> = keys
                 .iter()
                 .zip(&vals)
                 .filter(|(_, v)| v.is_none())
@@ -945,7 +940,7 @@ impl Checker<'_> {
             };
             if missing
                 .iter()
-                .any(|m| KEYS.iter().position(|k| k == m).is_some_and(was_written))
+                .any(|m| keys.iter().position(|k| k == m).is_some_and(was_written))
             {
                 // A value was given but is invalid: that error is reported already.
                 continue;
@@ -1175,6 +1170,60 @@ impl Checker<'_> {
 }
 
 /// Where to report a missing pair: the later of the two materials' definitions.
+/// The four coefficients of an `interaction` block, in the order its values are kept
+/// (`[_; 4]` indexed by `key as usize`) and [`Interaction`]'s fields.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum InteractionKey {
+    Restitution,
+    StaticFriction,
+    RollingFriction,
+    SurfaceEnergy,
+}
+
+impl InteractionKey {
+    const ALL: [InteractionKey; 4] = [
+        InteractionKey::Restitution,
+        InteractionKey::StaticFriction,
+        InteractionKey::RollingFriction,
+        InteractionKey::SurfaceEnergy,
+    ];
+    /// The key as the spec writes it.
+    fn name(self) -> &'static str {
+        match self {
+            InteractionKey::Restitution => "restitution",
+            InteractionKey::StaticFriction => "static_friction",
+            InteractionKey::RollingFriction => "rolling_friction",
+            InteractionKey::SurfaceEnergy => "surface_energy",
+        }
+    }
+    /// The key in a diagnostic's words.
+    fn words(self) -> &'static str {
+        match self {
+            InteractionKey::Restitution => "restitution",
+            InteractionKey::StaticFriction => "static friction",
+            InteractionKey::RollingFriction => "rolling friction",
+            InteractionKey::SurfaceEnergy => "surface energy",
+        }
+    }
+    /// Its dimension and the values it may take.
+    fn quantity(self) -> (Dim, Bounds) {
+        match self {
+            InteractionKey::Restitution => (Dim::NONE, Bounds::RESTITUTION),
+            InteractionKey::StaticFriction | InteractionKey::RollingFriction => {
+                (Dim::NONE, Bounds::NON_NEGATIVE)
+            }
+            InteractionKey::SurfaceEnergy => (Dim::SURFACE_ENERGY, Bounds::NON_NEGATIVE),
+        }
+    }
+    /// An effect the contact model may leave out: 0 when no block gives it.
+    fn zero_unless_given(self) -> bool {
+        matches!(
+            self,
+            InteractionKey::RollingFriction | InteractionKey::SurfaceEnergy
+        )
+    }
+}
+
 fn pair_span(materials: &IndexMap<String, Span>, a: &str, b: &str) -> Option<Span> {
     match (materials.get(a), materials.get(b)) {
         (Some(x), Some(y)) => Some(if x.start > y.start { *x } else { *y }),

@@ -55,10 +55,11 @@ impl Checker<'_> {
                     format!("test `{}` has no response `{}`", t.name, r.name),
                 )
                 .label("unknown response");
-                d = match did_you_mean(&r.name, c.iter().copied()) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help(format!("responses of `{}`: {}", t.name, c.join(", "))),
-                };
+                d = d.did_you_mean(
+                    &r.name,
+                    c.iter().copied(),
+                    format!("responses of `{}`: {}", t.name, c.join(", ")),
+                );
                 self.err(d);
                 continue;
             };

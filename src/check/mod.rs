@@ -354,13 +354,11 @@ impl<'a> Checker<'a> {
                 _ => continue,
             };
             if let Some(first) = seen.get(&(kind, id.name.clone())) {
-                let d = Diagnostic::new(
-                    Code::Duplicate,
+                let d = Diagnostic::new_defined_twice(
+                    &format!("{kind} `{}`", id.name),
                     id.span,
-                    format!("{kind} `{}` is defined twice", id.name),
+                    *first,
                 )
-                .label("second definition")
-                .also(*first, "first defined here")
                 .help(format!("rename one of them or delete the second `{kind}`"));
                 self.err(d);
                 continue;

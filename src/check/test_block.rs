@@ -45,13 +45,11 @@ impl Checker<'_> {
             };
             if let Some(first) = self.condition_spans.get(&name.name) {
                 self.err(
-                    Diagnostic::new(
-                        Code::Duplicate,
+                    Diagnostic::new_defined_twice(
+                        &format!("condition `{}`", name.name),
                         name.span,
-                        format!("condition `{}` is defined twice", name.name),
+                        *first,
                     )
-                    .label("second definition")
-                    .also(*first, "first here")
                     .help("merge the value lists"),
                 );
                 continue;
@@ -82,13 +80,11 @@ impl Checker<'_> {
             };
             if let Some(first) = self.condition_spans.get(&name.name) {
                 self.err(
-                    Diagnostic::new(
-                        Code::Duplicate,
+                    Diagnostic::new_defined_twice(
+                        &format!("condition `{}`", name.name),
                         name.span,
-                        format!("condition `{}` is defined twice", name.name),
+                        *first,
                     )
-                    .label("second definition")
-                    .also(*first, "first here")
                     .help("keep one definition"),
                 );
                 continue;
@@ -112,13 +108,12 @@ impl Checker<'_> {
             };
             if let Some(first) = body_spans.get(&name.name) {
                 self.err(
-                    Diagnostic::new(
-                        Code::Duplicate,
-                        name.span,
+                    Diagnostic::new_given_twice(
                         format!("body `{}` is defined twice in test `{tname}`", name.name),
+                        name.span,
+                        "second definition",
+                        *first,
                     )
-                    .label("second definition")
-                    .also(*first, "first here")
                     .help("rename one of them"),
                 );
                 continue;
@@ -142,13 +137,11 @@ impl Checker<'_> {
                 TestItem::Factory(n) => {
                     if let Some(first) = factory_spans.get(&n.name.name) {
                         self.err(
-                            Diagnostic::new(
-                                Code::Duplicate,
+                            Diagnostic::new_defined_twice(
+                                &format!("factory `{}`", n.name.name),
                                 n.name.span,
-                                format!("factory `{}` is defined twice", n.name.name),
+                                *first,
                             )
-                            .label("second definition")
-                            .also(*first, "first here")
                             .help("rename one of them"),
                         );
                         continue;
@@ -161,13 +154,12 @@ impl Checker<'_> {
                 TestItem::Run { block, span } => {
                     if let Some(first) = run_span {
                         self.err(
-                            Diagnostic::new(
-                                Code::Duplicate,
-                                *span,
+                            Diagnostic::new_given_twice(
                                 format!("test `{tname}` has two `run` blocks"),
+                                *span,
+                                "second run block",
+                                first,
                             )
-                            .label("second run block")
-                            .also(first, "first here")
                             .help("merge them"),
                         );
                         continue;
@@ -179,13 +171,11 @@ impl Checker<'_> {
                 TestItem::Response { name, call, .. } => {
                     if let Some(first) = response_spans.get(&name.name) {
                         self.err(
-                            Diagnostic::new(
-                                Code::Duplicate,
+                            Diagnostic::new_defined_twice(
+                                &format!("response `{}`", name.name),
                                 name.span,
-                                format!("response `{}` is defined twice", name.name),
+                                *first,
                             )
-                            .label("second definition")
-                            .also(*first, "first here")
                             .help("rename one of them"),
                         );
                         continue;
@@ -199,13 +189,12 @@ impl Checker<'_> {
                 TestItem::Property(p) if p.key.name == "backend" => {
                     if let Some(first) = backend_span {
                         self.err(
-                            Diagnostic::new(
-                                Code::Duplicate,
-                                p.key.span,
+                            Diagnostic::new_given_twice(
                                 format!("test `{tname}` has two backends"),
+                                p.key.span,
+                                "second backend",
+                                first,
                             )
-                            .label("second backend")
-                            .also(first, "first here")
                             .help("keep one"),
                         );
                         continue;
@@ -902,10 +891,11 @@ impl Checker<'_> {
                 )
                 .label("not a body shape");
                 let shapes: Vec<&str> = words(Place::BodyShape).collect();
-                d = match did_you_mean(other, shapes.iter().copied()) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help(format!("body shapes: {}", shapes.join(", "))),
-                };
+                d = d.did_you_mean(
+                    other,
+                    shapes.iter().copied(),
+                    format!("body shapes: {}", shapes.join(", ")),
+                );
                 self.err(d);
                 None
             }
@@ -1759,10 +1749,11 @@ impl Checker<'_> {
                     format!("unknown response function `{other}`"),
                 )
                 .label("not a response");
-                d = match did_you_mean(other, names.iter().copied()) {
-                    Some(s) => d.help(format!("did you mean `{s}`?")),
-                    None => d.help(format!("responses: {}", names.join(", "))),
-                };
+                d = d.did_you_mean(
+                    other,
+                    names.iter().copied(),
+                    format!("responses: {}", names.join(", ")),
+                );
                 self.err(d);
                 None
             }

@@ -70,6 +70,43 @@ impl Diagnostic {
     }
 }
 
+/// Named constructors for the diagnostics raised in many places (in the manner of Prisma's
+/// `DatamodelError::new_duplicate_*`): one wording, one set of labels, written once.
+impl Diagnostic {
+    /// `{subject} is defined twice` ([`Code::Duplicate`]), at the second definition, with
+    /// the first pointed at. `subject` names the thing: ``condition `drop` ``.
+    pub fn new_defined_twice(subject: &str, span: Span, first: Span) -> Self {
+        Diagnostic::new(Code::Duplicate, span, format!("{subject} is defined twice"))
+            .label("second definition")
+            .also(first, "first defined here")
+    }
+    /// A thing given a second time ([`Code::Duplicate`]): `message` at `span`, labelled
+    /// `label`, with the first one pointed at.
+    pub fn new_given_twice(
+        message: impl Into<String>,
+        span: Span,
+        label: &str,
+        first: Span,
+    ) -> Self {
+        Diagnostic::new(Code::Duplicate, span, message)
+            .label(label)
+            .also(first, "first here")
+    }
+    /// The help of a name that is none of `candidates`: ``did you mean `X`?`` when one is
+    /// close ([`did_you_mean`]), else `otherwise` (what the names are, how to declare one).
+    pub fn did_you_mean<'a>(
+        self,
+        name: &str,
+        candidates: impl IntoIterator<Item = &'a str>,
+        otherwise: impl Into<String>,
+    ) -> Self {
+        match did_you_mean(name, candidates) {
+            Some(s) => self.help(format!("did you mean `{s}`?")),
+            None => self.help(otherwise),
+        }
+    }
+}
+
 /// The sink every pass pushes into.
 #[derive(Clone, Debug, Default)]
 pub struct Diagnostics {
