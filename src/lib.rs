@@ -15,6 +15,7 @@ pub mod csv;
 pub mod dem;
 pub mod diagnose;
 pub mod diagnostics;
+pub mod disk;
 pub mod doe;
 pub mod lsp;
 pub mod plan;

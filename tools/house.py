@@ -6,8 +6,9 @@ function, and the imports that climb to a higher floor.
     python3 tools/house.py --upward [SRC_DIR]  # every upward import, one a line
 
 A module is a top-level entry of src/ (a folder or a lone file). Floors, lowest first:
-the foundation (span, diagnostics, units, rng) → syntax → check → plan → run → the
-libraries dem, doe, stats, calibrate → report, diagnose → cli, lsp. An import is counted
+the foundation (span, diagnostics, units, rng, csv) → syntax → check → plan → run → the
+libraries dem, doe, stats, calibrate → report, diagnose → disk (the front ends' file
+system) → cli, lsp. An import is counted
 for every `crate::X` path in code (not comments) of a module whose floor is below X's.
 
 The listed order is the data flow (spec → plan → run → engine → statistics → reports),
@@ -23,7 +24,7 @@ import os
 import re
 import sys
 
-FOUNDATION = ["span", "diagnostics", "units", "rng"]
+FOUNDATION = ["span", "diagnostics", "units", "rng", "csv"]
 FLOW = [
     ["syntax"],
     ["check"],
@@ -31,6 +32,7 @@ FLOW = [
     ["run"],
     ["dem", "doe", "stats", "calibrate"],
     ["report", "diagnose"],
+    ["disk"],
     ["cli", "lsp"],
 ]
 LIBRARIES = {"dem", "doe", "stats", "calibrate"}

@@ -3,38 +3,14 @@
 //! a file whole ([`write_atomic`]). Every command (and the language server) reads and
 //! writes through here, so no command imports another.
 
-use crate::check::{self, BodyShape, Files, Spec};
+use crate::check::{self, BodyShape, Spec};
 use crate::diagnostics::render;
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 
+pub use crate::disk::DiskFiles;
 pub use crate::run::store::write_atomic;
-
-/// Answers the checker's file questions from disk, relative to the spec's folder.
-pub struct DiskFiles {
-    pub root: PathBuf,
-}
-
-impl DiskFiles {
-    pub fn beside(spec: &Path) -> Self {
-        DiskFiles {
-            root: spec.parent().map(Path::to_path_buf).unwrap_or_default(),
-        }
-    }
-    fn resolve(&self, path: &str) -> PathBuf {
-        self.root.join(path)
-    }
-}
-
-impl Files for DiskFiles {
-    fn exists(&self, path: &str) -> bool {
-        self.resolve(path).is_file()
-    }
-    fn read(&self, path: &str) -> Option<String> {
-        std::fs::read_to_string(self.resolve(path)).ok()
-    }
-}
 
 /// Read and check a spec; diagnostics to stderr. Exit code 1 (errors) or 2 (I/O) on failure.
 pub fn load(path: &Path, opts: &check::Options) -> Result<(Spec, String), ExitCode> {

@@ -325,24 +325,7 @@ pub fn si(x: f64) -> String {
 
 /// What a keyword means, for hover.
 pub fn keyword_doc(word: &str) -> Option<&'static str> {
-    Some(match word {
-        "study" => "`study \"title\" { seed N  fidelity F }`: the study's title, its random seed and the fidelity a run uses unless told otherwise",
-        "fidelity" => "`fidelity NAME { ... }`: a level of simulation detail (e.g. `coarse_grain`), chosen with `--fidelity` or in `study`",
-        "material" => "`material NAME { density ..  poisson ..  shear_modulus | youngs_modulus .. }`: a bulk material's constants",
-        "particle" => "`particle NAME { material M  shape sphere(...) | cylinder(...) | clump(...) }`: a particle type and its shape",
-        "contact" => "`contact hertz_mindlin + rolling(...) + jkr`: the contact model and its added effects",
-        "interaction" => "`interaction A ~ B { restitution ..  static_friction ..  rolling_friction .. }`: the contact constants of a pair of materials (`interaction default` for all other pairs)",
-        "parameter" => "`parameter NAME \"label\" in LOW .. HIGH [fixed V]`: a calibrated factor and its range; `fixed` holds it at a value",
-        "test" => "`test NAME { body ..  factory ..  run { .. }  response .. }`: a bench test, simulated by the engine or a backend",
-        "measure" => "`measure TEST.RESPONSE = VALUE [± SD] [(n N)]` or `from \"file.csv\"`: what the real test measured",
-        "design" => "`design { screen ..  climb ..  surface ..  optimise ..  verify .. }`: the sequence of experimental designs",
-        "default" => "`interaction default { ... }`: the constants of every pair of materials not named",
-        "fixed" => "`fixed V`: hold a parameter at this value instead of calibrating it",
-        "in" => "`in LOW .. HIGH`: a parameter's range (or a condition's list of values)",
-        "at" => "`at (condition value, ...)`: the conditions a measurement was taken at",
-        "from" => "`from \"file.csv\"`: measurements read from a table beside the spec",
-        w => return crate::syntax::vocabulary::doc(w),
-    })
+    crate::syntax::vocabulary::doc(word)
 }
 
 /// The word (name characters) around `offset`, and its span.

@@ -1,11 +1,16 @@
-//! The language's words beyond the grammar's tokens: which calls and properties exist,
-//! where, and what each means. One table, read by the checker (its did-you-mean lists),
-//! the language server (hover and completion) and kept in step with docs/language.md by
-//! `tests/check_vocabulary.rs` (every word here is documented there).
+//! The language's words: the item keywords and which calls and properties exist, where,
+//! and what each means. One table, read by the checker (its did-you-mean lists), the
+//! language server (hover and completion: nothing there is written by hand) and kept in
+//! step with docs/language.md by `tests/check_vocabulary.rs` (every word here is
+//! documented there) and with the parser's [`super::ITEM_KEYWORDS`] by a test below.
 
 /// Where a word is used.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Place {
+    /// Starts an item of the file (`study`, `material`, ...: [`super::ITEM_KEYWORDS`]).
+    Item,
+    /// A keyword inside an item (`default`, `fixed`, `in`, ...).
+    Keyword,
     /// Starts an item of a test (`body`, `factory`, ...).
     TestItem,
     /// A property of a body's block.
@@ -36,6 +41,22 @@ const fn w(word: &'static str, place: Place, doc: &'static str) -> Word {
 
 /// Every word of the table.
 pub const WORDS: &[Word] = &[
+    // First: a word of two places means its item here (`material`, `at`: `doc` reads the first).
+    w("study", Place::Item, "`study \"title\" { seed N  fidelity F }`: the study's title, its random seed and the fidelity a run uses unless told otherwise"),
+    w("fidelity", Place::Item, "`fidelity NAME { ... }`: a level of simulation detail (e.g. `coarse_grain`), chosen with `--fidelity` or in `study`"),
+    w("material", Place::Item, "`material NAME { density ..  poisson ..  shear_modulus | youngs_modulus .. }`: a bulk material's constants"),
+    w("particle", Place::Item, "`particle NAME { material M  shape sphere(...) | cylinder(...) | clump(...) }`: a particle type and its shape"),
+    w("contact", Place::Item, "`contact hertz_mindlin + rolling(...) + jkr`: the contact model and its added effects"),
+    w("interaction", Place::Item, "`interaction A ~ B { restitution ..  static_friction ..  rolling_friction .. }`: the contact constants of a pair of materials (`interaction default` for all other pairs)"),
+    w("parameter", Place::Item, "`parameter NAME \"label\" in LOW .. HIGH [fixed V]`: a calibrated factor and its range; `fixed` holds it at a value"),
+    w("test", Place::Item, "`test NAME { body ..  factory ..  run { .. }  response .. }`: a bench test, simulated by the engine or a backend"),
+    w("measure", Place::Item, "`measure TEST.RESPONSE = VALUE [± SD] [(n N)]` or `from \"file.csv\"`: what the real test measured"),
+    w("design", Place::Item, "`design { screen ..  climb ..  surface ..  optimise ..  verify .. }`: the sequence of experimental designs"),
+    w("default", Place::Keyword, "`interaction default { ... }`: the constants of every pair of materials not named"),
+    w("fixed", Place::Keyword, "`fixed V`: hold a parameter at this value instead of calibrating it"),
+    w("in", Place::Keyword, "`in LOW .. HIGH`: a parameter's range (or a condition's list of values)"),
+    w("at", Place::Keyword, "`at (condition value, ...)`: the conditions a measurement was taken at"),
+    w("from", Place::Keyword, "`from \"file.csv\"`: measurements read from a table beside the spec"),
     w("body", Place::TestItem, "`body NAME shape(...) { material M  at (x, y, z) mm  rough spheres(...) }`: a wall or container of the test"),
     w("factory", Place::TestItem, "`factory NAME { region ..  feed PARTICLE(mass .., rate ..) }`: where and how particles are created"),
     w("run", Place::TestItem, "`run { timestep ..  end .. }`: how long and with what time step the test is simulated"),
@@ -80,4 +101,18 @@ pub fn words(place: Place) -> impl Iterator<Item = &'static str> {
 /// What `word` means, from the first entry of that word.
 pub fn doc(word: &str) -> Option<&'static str> {
     WORDS.iter().find(|w| w.word == word).map(|w| w.doc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The parser's item keywords are the table's items, in the same order.
+    #[test]
+    fn the_item_keywords_are_the_tables() {
+        assert_eq!(
+            words(Place::Item).collect::<Vec<_>>(),
+            super::super::ITEM_KEYWORDS
+        );
+    }
 }
