@@ -188,7 +188,7 @@ mod tests {
         let (h, rows) =
             numeric("\u{feff}# made by hand\nx [mm], value\n\n1, 2.5\n # note\n3,4\n").unwrap();
         assert_eq!(h, ["x [mm]", "value"]);
-        assert_eq!(rows, [(3, vec![1.0, 2.5]), (6, vec![3.0, 4.0])]);
+        assert_eq!(rows, [(4, vec![1.0, 2.5]), (6, vec![3.0, 4.0])]);
         let e = numeric("a,b\n1,inf\n").unwrap_err();
         assert_eq!(e, "line 2, column `b`: `inf` is not a finite number");
         assert_eq!(

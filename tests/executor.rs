@@ -372,9 +372,7 @@ fn a_changed_mesh_file_under_the_same_path_changes_the_run_hash() {
     let (moved_hash, _, _, moved_meshes) = named(&moved);
     assert_ne!(moved_hash, hash, "a changed mesh file names another run");
     // The spec stamped with the first file, handed the second: refused, not run.
-    let e = builtin::scene(&spec, &req, &moved_meshes)
-        .err()
-        .expect("stale bytes are refused");
+    let e = builtin::scene(&spec, &req, &moved_meshes).expect_err("stale bytes are refused");
     assert!(
         e.to_string().contains("not the file the run is named by"),
         "{e}"

@@ -242,6 +242,36 @@ fn check_plots_and_labels(out: &Path) {
 }
 
 /// The overlap test finds an overlap it should: two labels at one place.
+/// The entry of the array `json[list]` whose `key` is `value`.
+fn entry<'a>(
+    json: &'a serde_json::Value,
+    list: &str,
+    key: &str,
+    value: &str,
+) -> &'a serde_json::Value {
+    json[list]
+        .as_array()
+        .unwrap_or_else(|| panic!("no array `{list}`"))
+        .iter()
+        .find(|d| d[key] == value)
+        .unwrap_or_else(|| panic!("no `{list}` entry with {key} {value}"))
+}
+
+/// The numbers of an array (`field` of each of its objects, or each element itself).
+fn floats(array: &serde_json::Value, field: Option<&str>) -> Vec<f64> {
+    array
+        .as_array()
+        .expect("an array")
+        .iter()
+        .map(|x| match field {
+            Some(f) => x[f]
+                .as_f64()
+                .unwrap_or_else(|| panic!("`{f}` is no number")),
+            None => x.as_f64().expect("a number"),
+        })
+        .collect()
+}
+
 #[test]
 fn overlapping_labels_are_found() {
     let svg = r#"<svg><text x="10" y="10" dy="0.76em" text-anchor="start" font-size="14">label one</text><text x="40" y="12" dy="0.76em" text-anchor="start" font-size="14">two</text><text x="10" y="40" dy="0.76em" text-anchor="start" font-size="14">apart</text></svg>"#;
@@ -257,49 +287,37 @@ fn overlapping_labels_are_found() {
 /// against statsmodels' OLSInfluence on Table 5 (tests/data/table5_influence_statsmodels.csv,
 /// tools/statsmodels-influence.py), run by run (matched on the factor values and the
 /// response), to 1e-9; and the normal plot's numbers are those residuals, in order.
+/// The numbers of CSV lines, each without its first cell (a run number or a label).
+fn cells_after_the_first<'a>(lines: impl Iterator<Item = &'a str>) -> Vec<Vec<f64>> {
+    lines
+        .map(|l| {
+            l.split(',')
+                .skip(1)
+                .map(|v| v.parse().expect("number"))
+                .collect()
+        })
+        .collect()
+}
+
 fn diagnostics_match_statsmodels(out: &Path) {
     let json: serde_json::Value =
         serde_json::from_str(&read(&out.join("report.json"))).expect("report.json");
-    let surface = json["stages"]
-        .as_array()
-        .expect("stages")
-        .iter()
-        .find(|s| s["kind"] == "surface")
-        .expect("a surface stage");
+    let surface = entry(&json, "stages", "kind", "surface");
     let table5 = read(&root().join("tests/data/table5_bbd_runs.csv"));
-    let t5: Vec<Vec<f64>> = table5
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .skip(1)
-                .map(|v| v.parse().expect("number"))
-                .collect()
-        })
-        .collect();
+    let t5 = cells_after_the_first(table5.lines().skip(1));
     let reference = read(&root().join("tests/data/table5_influence_statsmodels.csv"));
-    let sm: Vec<Vec<f64>> = reference
-        .lines()
-        .skip(1)
-        .filter(|l| l.starts_with("reduced,"))
-        .map(|l| {
-            l.split(',')
-                .skip(1)
-                .map(|v| v.parse().expect("number"))
-                .collect()
-        })
-        .collect();
+    let sm = cells_after_the_first(
+        reference
+            .lines()
+            .skip(1)
+            .filter(|l| l.starts_with("reduced,")),
+    );
     let design = surface["design"].as_array().expect("design");
     let runs = surface["reduced"]["runs"].as_array().expect("runs");
     assert_eq!(runs.len(), 29);
     let mut used = [false; 29];
     for (d, r) in design.iter().zip(runs) {
-        let nat: Vec<f64> = d["natural"]
-            .as_array()
-            .expect("natural")
-            .iter()
-            .map(|v| v.as_f64().expect("x"))
-            .collect();
+        let nat: Vec<f64> = floats(&d["natural"], None);
         let y = d["response"].as_f64().expect("y");
         let k = (0..29)
             .find(|&k| {
@@ -327,18 +345,8 @@ fn diagnostics_match_statsmodels(out: &Path) {
             );
         }
     }
-    let d = json["diagnostics"]
-        .as_array()
-        .expect("diagnostics")
-        .iter()
-        .find(|d| d["stage"] == "surface")
-        .expect("surface diagnostics");
-    let normal: Vec<f64> = d["normal"]
-        .as_array()
-        .expect("normal")
-        .iter()
-        .map(|p| p["student_ext"].as_f64().expect("t"))
-        .collect();
+    let d = entry(&json, "diagnostics", "stage", "surface");
+    let normal: Vec<f64> = floats(&d["normal"], Some("student_ext"));
     let mut ext: Vec<f64> = runs
         .iter()
         .map(|r| r["student_ext"].as_f64().expect("t"))
@@ -515,18 +523,8 @@ fn verification_reports_its_prediction_interval() {
     let out = run(&verify_spec(&dir), &dir);
     let json: serde_json::Value =
         serde_json::from_str(&read(&out.join("report.json"))).expect("report.json");
-    let v = json["stages"]
-        .as_array()
-        .expect("stages")
-        .iter()
-        .find(|s| s["kind"] == "verify")
-        .expect("a verify stage");
-    let runs: Vec<f64> = v["runs"]
-        .as_array()
-        .expect("runs")
-        .iter()
-        .map(|r| r.as_f64().expect("run"))
-        .collect();
+    let v = entry(&json, "stages", "kind", "verify");
+    let runs: Vec<f64> = floats(&v["runs"], None);
     assert_eq!(runs.len(), 3);
     let mean = v["mean"].as_f64().expect("mean");
     assert!((mean - runs.iter().sum::<f64>() / 3.0).abs() < 1e-12);

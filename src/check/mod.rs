@@ -2,6 +2,7 @@
 //! bounds and design feasibility checked. Every problem becomes a diagnostic; the pass
 //! carries on and returns a spec only when there are no errors.
 
+mod body;
 mod design;
 mod items;
 mod liggghts;

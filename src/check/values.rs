@@ -4,10 +4,31 @@
 use super::{Bounds, Checker, ParamUse, Refs};
 use crate::check::spec::{round_expression, Expr, Val};
 use crate::diagnostics::{did_you_mean, Code, Diagnostic};
-use crate::syntax::ast::{BinOp, Value, ValueKind};
+use crate::syntax::ast::{self, BinOp, Value, ValueKind};
 use crate::units::{parse_unit, Dim};
 
 impl Checker<'_> {
+    /// The SI factor and dimension of a number's unit (none: a pure number, factor 1); an
+    /// unknown unit is reported.
+    fn unit_factor(&mut self, unit: Option<&ast::Unit>) -> Option<(f64, Dim)> {
+        let Some(u) = unit else {
+            return Some((1.0, Dim::NONE));
+        };
+        let known = parse_unit(&u.text);
+        if known.is_none() {
+            self.err(
+                Diagnostic::new(
+                    Code::UnknownUnit,
+                    u.span,
+                    format!("unknown unit `{}`", u.text),
+                )
+                .label("not a unit calib knows")
+                .help("see docs/language.md, section units"),
+            );
+        }
+        known
+    }
+
     /// A literal quantity in SI, checked against `dim`. `None` after reporting a problem.
     pub(crate) fn literal(&mut self, v: &Value, dim: Dim, what: &str) -> Option<f64> {
         if v.is_expression() {
@@ -27,24 +48,7 @@ impl Checker<'_> {
             self.err(d);
             return None;
         };
-        let (factor, got) = match unit {
-            Some(u) => match parse_unit(&u.text) {
-                Some(fd) => fd,
-                None => {
-                    self.err(
-                        Diagnostic::new(
-                            Code::UnknownUnit,
-                            u.span,
-                            format!("unknown unit `{}`", u.text),
-                        )
-                        .label("not a unit calib knows")
-                        .help("see docs/language.md, section units"),
-                    );
-                    return None;
-                }
-            },
-            None => (1.0, Dim::NONE),
-        };
+        let (factor, got) = self.unit_factor(unit.as_ref())?;
         if got != dim {
             let span = unit.as_ref().map_or(v.span, |u| u.span);
             let d = if unit.is_none() {
@@ -538,24 +542,7 @@ impl Checker<'_> {
     pub(crate) fn typed_expr(&mut self, v: &Value, refs: Refs, what: &str) -> Option<(Expr, Dim)> {
         match &v.kind {
             ValueKind::Number { value, unit } => {
-                let (factor, dim) = match unit {
-                    None => (1.0, Dim::NONE),
-                    Some(u) => match parse_unit(&u.text) {
-                        Some(fd) => fd,
-                        None => {
-                            self.err(
-                                Diagnostic::new(
-                                    Code::UnknownUnit,
-                                    u.span,
-                                    format!("unknown unit `{}`", u.text),
-                                )
-                                .label("not a unit calib knows")
-                                .help("see docs/language.md, section units"),
-                            );
-                            return None;
-                        }
-                    },
-                };
+                let (factor, dim) = self.unit_factor(unit.as_ref())?;
                 let _ = (value, factor);
                 Some((Expr::Num(self.literal(v, dim, what)?), dim))
             }

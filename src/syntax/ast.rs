@@ -8,6 +8,16 @@ pub struct Ident {
     pub span: Span,
 }
 
+impl Ident {
+    /// A name not yet read (a placeholder while lowering a node whose name may be missing).
+    pub fn empty(span: Span) -> Ident {
+        Ident {
+            name: String::new(),
+            span,
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct File {
     pub items: Vec<Item>,
@@ -218,6 +228,17 @@ pub struct Call {
     pub name: Ident,
     pub args: Vec<Arg>,
     pub span: Span,
+}
+
+impl Call {
+    /// A call without arguments (`name` alone, or a placeholder while lowering).
+    pub fn bare(name: Ident, span: Span) -> Call {
+        Call {
+            name,
+            args: Vec::new(),
+            span,
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]

@@ -526,10 +526,7 @@ impl L {
         let key = inner
             .next()
             .map(|k| self.ident(k))
-            .unwrap_or_else(|| Ident {
-                name: String::new(),
-                span,
-            });
+            .unwrap_or_else(|| Ident::empty(span));
         let value = inner
             .next()
             .map(|v| self.value(v))
@@ -538,10 +535,7 @@ impl L {
     }
     fn named_block(&self, p: Pair<Rule>) -> NamedBlock {
         let span = self.span(&p);
-        let mut name = Ident {
-            name: String::new(),
-            span,
-        };
+        let mut name = Ident::empty(span);
         let mut block = Block {
             props: Vec::new(),
             span,
@@ -667,10 +661,7 @@ impl L {
                 }
             }
             Rule::func => {
-                let mut name = Ident {
-                    name: String::new(),
-                    span,
-                };
+                let mut name = Ident::empty(span);
                 let mut args = Vec::new();
                 for q in p.into_inner() {
                     match q.as_rule() {
@@ -718,10 +709,7 @@ impl L {
     }
     fn call(&self, p: Pair<Rule>) -> Call {
         let span = self.span(&p);
-        let mut name = Ident {
-            name: String::new(),
-            span,
-        };
+        let mut name = Ident::empty(span);
         let mut args = Vec::new();
         for q in p.into_inner() {
             match q.as_rule() {
@@ -773,6 +761,82 @@ impl L {
     }
 }
 
+impl L {
+    /// One item of a test's block (`body`, `factory`, `run`, `response`, `condition`, a
+    /// property); `None` for anything else.
+    fn test_item(&self, q: Pair<Rule>) -> Option<TestItem> {
+        let l = self;
+        let qspan = l.span(&q);
+        Some(match q.as_rule() {
+            Rule::body => {
+                let mut bname = Ident::empty(qspan);
+                let mut shape = Call::bare(bname.clone(), qspan);
+                let mut block = None;
+                for r in q.into_inner() {
+                    match r.as_rule() {
+                        Rule::ident => bname = l.ident(r),
+                        Rule::call => shape = l.call(r),
+                        Rule::block => block = Some(l.block(r)),
+                        _ => {}
+                    }
+                }
+                TestItem::Body {
+                    name: bname,
+                    shape,
+                    block,
+                    span: qspan,
+                }
+            }
+            Rule::factory => TestItem::Factory(l.named_block(q)),
+            Rule::run => {
+                let block = q
+                    .into_inner()
+                    .find(|r| r.as_rule() == Rule::block)
+                    .map(|r| l.block(r))
+                    .unwrap_or_default();
+                TestItem::Run { block, span: qspan }
+            }
+            Rule::response => {
+                let mut rname = Ident::empty(qspan);
+                let mut call = Call::bare(rname.clone(), qspan);
+                for r in q.into_inner() {
+                    match r.as_rule() {
+                        Rule::ident => rname = l.ident(r),
+                        Rule::call => call = l.call(r),
+                        _ => {}
+                    }
+                }
+                TestItem::Response {
+                    name: rname,
+                    call,
+                    span: qspan,
+                }
+            }
+            Rule::condition => {
+                let mut cname = Ident::empty(qspan);
+                let mut values = Vec::new();
+                let mut derived = None;
+                for r in q.into_inner() {
+                    match r.as_rule() {
+                        Rule::ident => cname = l.ident(r),
+                        Rule::list => values = r.into_inner().map(|v| l.value(v)).collect(),
+                        Rule::expr => derived = Some(l.expr(r)),
+                        _ => {}
+                    }
+                }
+                TestItem::Condition {
+                    name: cname,
+                    values,
+                    derived,
+                    span: qspan,
+                }
+            }
+            Rule::property => TestItem::Property(l.property(q)),
+            _ => return None,
+        })
+    }
+}
+
 fn empty_value(span: Span) -> Value {
     Value {
         kind: ValueKind::List(Vec::new()),
@@ -811,11 +875,7 @@ fn lower_item(p: Pair<Rule>, base: usize) -> Item {
                     let inner = q.into_inner().next()?;
                     Some(match inner.as_rule() {
                         Rule::call => l.call(inner),
-                        _ => Call {
-                            name: l.ident(inner),
-                            args: Vec::new(),
-                            span: espan,
-                        },
+                        _ => Call::bare(l.ident(inner), espan),
                     })
                 })
                 .collect();
@@ -839,10 +899,7 @@ fn lower_item(p: Pair<Rule>, base: usize) -> Item {
             Item::Interaction { pair, block, span }
         }
         Rule::parameter => {
-            let mut name = Ident {
-                name: String::new(),
-                span,
-            };
+            let mut name = Ident::empty(span);
             let mut label = None;
             let mut range = empty_value(span);
             let mut fixed = None;
@@ -864,97 +921,12 @@ fn lower_item(p: Pair<Rule>, base: usize) -> Item {
             })
         }
         Rule::test => {
-            let mut name = Ident {
-                name: String::new(),
-                span,
-            };
+            let mut name = Ident::empty(span);
             let mut items = Vec::new();
             for q in p.into_inner() {
-                let qspan = l.span(&q);
                 match q.as_rule() {
                     Rule::ident => name = l.ident(q),
-                    Rule::body => {
-                        let mut bname = Ident {
-                            name: String::new(),
-                            span: qspan,
-                        };
-                        let mut shape = Call {
-                            name: bname.clone(),
-                            args: Vec::new(),
-                            span: qspan,
-                        };
-                        let mut block = None;
-                        for r in q.into_inner() {
-                            match r.as_rule() {
-                                Rule::ident => bname = l.ident(r),
-                                Rule::call => shape = l.call(r),
-                                Rule::block => block = Some(l.block(r)),
-                                _ => {}
-                            }
-                        }
-                        items.push(TestItem::Body {
-                            name: bname,
-                            shape,
-                            block,
-                            span: qspan,
-                        });
-                    }
-                    Rule::factory => items.push(TestItem::Factory(l.named_block(q))),
-                    Rule::run => {
-                        let block = q
-                            .into_inner()
-                            .find(|r| r.as_rule() == Rule::block)
-                            .map(|r| l.block(r))
-                            .unwrap_or_default();
-                        items.push(TestItem::Run { block, span: qspan });
-                    }
-                    Rule::response => {
-                        let mut rname = Ident {
-                            name: String::new(),
-                            span: qspan,
-                        };
-                        let mut call = Call {
-                            name: rname.clone(),
-                            args: Vec::new(),
-                            span: qspan,
-                        };
-                        for r in q.into_inner() {
-                            match r.as_rule() {
-                                Rule::ident => rname = l.ident(r),
-                                Rule::call => call = l.call(r),
-                                _ => {}
-                            }
-                        }
-                        items.push(TestItem::Response {
-                            name: rname,
-                            call,
-                            span: qspan,
-                        });
-                    }
-                    Rule::condition => {
-                        let mut cname = Ident {
-                            name: String::new(),
-                            span: qspan,
-                        };
-                        let mut values = Vec::new();
-                        let mut derived = None;
-                        for r in q.into_inner() {
-                            match r.as_rule() {
-                                Rule::ident => cname = l.ident(r),
-                                Rule::list => values = r.into_inner().map(|v| l.value(v)).collect(),
-                                Rule::expr => derived = Some(l.expr(r)),
-                                _ => {}
-                            }
-                        }
-                        items.push(TestItem::Condition {
-                            name: cname,
-                            values,
-                            derived,
-                            span: qspan,
-                        });
-                    }
-                    Rule::property => items.push(TestItem::Property(l.property(q))),
-                    _ => {}
+                    _ => items.extend(l.test_item(q)),
                 }
             }
             Item::Test(Test { name, items, span })
