@@ -200,6 +200,22 @@ pub fn parse_unit(text: &str) -> Option<(f64, Dim)> {
     Some((factor, dim))
 }
 
+/// `v` with `digits` significant digits, trailing zeros dropped (`0` as "0", a
+/// non-finite value as Rust prints it).
+pub fn sig(v: f64, digits: i32) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let e = v.abs().log10().floor() as i32;
+    let d = (digits - 1 - e).max(0) as usize;
+    let s = format!("{v:.d$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -96,7 +96,15 @@ pub struct Options {
     pub seed: u64,
     /// Runs already made (an earlier stage): coded point and one value per target.
     pub prior: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Stop early, unverified, once the best pass probability anywhere in the box stays
+    /// below this in [`GIVE_UP_ROUNDS`] rounds in a row, after at least 2d + 4 runs: the
+    /// targets are out of reach of these ranges, and the rest of the budget would not
+    /// change that. `None`: spend the budget.
+    pub give_up: Option<f64>,
 }
+
+/// Rounds in a row without a plausible point before [`Options::give_up`] stops.
+pub const GIVE_UP_ROUNDS: usize = 2;
 
 impl Default for Options {
     fn default() -> Self {
@@ -110,6 +118,7 @@ impl Default for Options {
             verify_probability: 0.5,
             seed: 1,
             prior: Vec::new(),
+            give_up: None,
         }
     }
 }
@@ -187,6 +196,9 @@ pub struct Calibration {
     /// Pass probability of `point` under the final surrogates.
     pub probability: f64,
     pub reason: String,
+    /// It stopped before its budget because no point of the box was plausible
+    /// ([`Options::give_up`]).
+    pub gave_up: bool,
     pub verifications: Vec<Verification>,
     pub runs: Vec<Run>,
     /// Run-to-run sd per target, from the final surrogates.
@@ -380,7 +392,10 @@ pub fn calibrate(
     }
     let mut verifications: Vec<Verification> = Vec::new();
     let draws = acquisition::normal_draws(64, problem.targets.len(), opts.seed ^ 0xD1B5);
-    let reason;
+    let mut reason = String::new();
+    let mut gave_up = false;
+    let mut hopeless_rounds = 0;
+    let mut last_lp = f64::NEG_INFINITY;
     loop {
         let gps = st.surrogates()?;
         let (bands, mean_var) = st.bands(&gps);
@@ -395,6 +410,13 @@ pub fn calibrate(
         let (mut xv, lp) = acquisition::maximise(&|p| view.log_pass(p), d, &anchors, seed);
         let left = opts.budget.saturating_sub(st.used);
         let must = left < opts.replicates + opts.batch.min(left);
+        let hopeless = opts.give_up.is_some_and(|g| lp < g.ln()) && st.runs.len() >= 2 * d + 4;
+        hopeless_rounds = if hopeless { hopeless_rounds + 1 } else { 0 };
+        if hopeless_rounds >= GIVE_UP_ROUNDS {
+            gave_up = true;
+            last_lp = lp;
+            break;
+        }
         if left < opts.replicates {
             reason = format!(
                 "the budget of {} runs is spent without a verified point ({} verification(s) failed)",
@@ -491,15 +513,21 @@ pub fn calibrate(
         .collect();
     let importance = importance(&gps, d, opts.seed);
     let noise_sd = st.noise(&gps);
+    let predicted: Vec<f64> = view.predict(&point).iter().map(|p| p.mean).collect();
+    if gave_up {
+        let g = opts.give_up.unwrap_or(0.0);
+        reason = out_of_reach(problem, &point, &predicted, &bands, st.used, g, last_lp);
+    }
     let solution_set = solution_set(&view, d, &point, &importance, opts.seed);
     Ok(Calibration {
         runs_used: st.used,
         budget: opts.budget,
         verified,
-        predicted: view.predict(&point).iter().map(|p| p.mean).collect(),
+        predicted,
         probability: view.log_pass(&point).exp(),
         point,
         reason,
+        gave_up,
         verifications,
         runs: st.runs,
         noise_sd,
@@ -507,6 +535,98 @@ pub fn calibrate(
         importance,
         solution_set,
     })
+}
+
+/// Why a calibration that gave up did: the targets its best compromise misses, and the
+/// factors that compromise pushes against a bound of their range.
+fn out_of_reach(
+    problem: &Problem,
+    point: &[f64],
+    predicted: &[f64],
+    bands: &[f64],
+    runs: usize,
+    give_up: f64,
+    best_log_pass: f64,
+) -> String {
+    let missed: Vec<String> = problem
+        .targets
+        .iter()
+        .zip(predicted.iter().zip(bands))
+        .filter(|(t, (m, b))| (*m - t.value).abs() > **b)
+        .map(|(t, (m, b))| {
+            let n = |v: f64| crate::units::sig(v, 4);
+            format!("{} {} against {} ± {}", t.label, n(*m), n(t.value), n(*b))
+        })
+        .collect();
+    let edges: Vec<String> = problem
+        .factors
+        .iter()
+        .zip(point)
+        .filter(|(_, c)| c.abs() >= 0.95)
+        .map(|(f, c)| {
+            format!(
+                "{f} at its {} bound",
+                if *c > 0.0 { "upper" } else { "lower" }
+            )
+        })
+        .collect();
+    let mut s = format!(
+        "stopped after {runs} runs: no point of the box is likely to meet every target (in {GIVE_UP_ROUNDS} rounds in a row the surrogates gave none a pass probability above {:.0e}, at most {:.1e}); the best compromise predicts {}",
+        give_up,
+        best_log_pass.exp(),
+        if missed.is_empty() { "the targets only at the edge of their bands".to_string() } else { missed.join(", ") }
+    );
+    if edges.is_empty() {
+        s.push_str(": the targets lie outside what the model reaches in these ranges (check the measurement, or the model misses an effect: calib diagnose)");
+    } else {
+        s.push_str(&format!(
+            ", with {}: widen {} or check the measurement",
+            edges.join(", "),
+            if edges.len() == 1 {
+                "that range"
+            } else {
+                "those ranges"
+            }
+        ));
+    }
+    s
+}
+
+/// Test replicate runs of one target: their mean within `tolerance` of the measured value
+/// (when given) and consistent with it, |mean − y| ≤ t·√(u² + s²/R).
+pub fn check(
+    tg: &Target,
+    runs: Vec<f64>,
+    noise_sd: f64,
+    tolerance: Option<f64>,
+    t: f64,
+) -> TargetCheck {
+    let r = runs.len().max(1) as f64;
+    let mean = runs.iter().sum::<f64>() / r;
+    let stat = t * (tg.u * tg.u + noise_sd * noise_sd / r).sqrt();
+    let err = (mean - tg.value).abs();
+    let within_tolerance = tolerance.is_none_or(|tol| err <= tol * tg.value.abs());
+    let consistent = err <= stat;
+    let band = match tolerance {
+        Some(tol) => (tol * tg.value.abs()).min(stat),
+        None => stat,
+    };
+    TargetCheck {
+        label: tg.label.clone(),
+        target: tg.value,
+        runs,
+        mean,
+        relative_error_percent: if tg.value != 0.0 {
+            100.0 * err / tg.value.abs()
+        } else {
+            0.0
+        },
+        band,
+        noise_sd,
+        within_tolerance,
+        consistent,
+        passed: within_tolerance && consistent,
+    }
 }
 
 /// Test the replicate runs `ys` at `p` against every target.
@@ -519,39 +639,18 @@ fn verify(
     ys: &[Vec<f64>],
     t: f64,
 ) -> Verification {
-    let r = ys.len() as f64;
     let targets: Vec<TargetCheck> = problem
         .targets
         .iter()
         .enumerate()
         .map(|(k, tg)| {
-            let runs: Vec<f64> = ys.iter().map(|y| y[k]).collect();
-            let mean = runs.iter().sum::<f64>() / r;
-            let noise_sd = noise[k];
-            let stat = t * (tg.u * tg.u + noise_sd * noise_sd / r).sqrt();
-            let err = (mean - tg.value).abs();
-            let within_tolerance = opts.tolerance.is_none_or(|tol| err <= tol * tg.value.abs());
-            let consistent = err <= stat;
-            let band = match opts.tolerance {
-                Some(tol) => (tol * tg.value.abs()).min(stat),
-                None => stat,
-            };
-            TargetCheck {
-                label: tg.label.clone(),
-                target: tg.value,
-                runs,
-                mean,
-                relative_error_percent: if tg.value != 0.0 {
-                    100.0 * err / tg.value.abs()
-                } else {
-                    0.0
-                },
-                band,
-                noise_sd,
-                within_tolerance,
-                consistent,
-                passed: within_tolerance && consistent,
-            }
+            check(
+                tg,
+                ys.iter().map(|y| y[k]).collect(),
+                noise[k],
+                opts.tolerance,
+                t,
+            )
         })
         .collect();
     Verification {

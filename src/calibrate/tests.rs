@@ -197,3 +197,42 @@ fn the_same_data_give_the_same_calibration() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn an_out_of_reach_target_stops_early_and_names_the_bound() {
+    // y = 10 + 5x reaches at most 15 at x = 1; a target of 18 (noise sd 0.1, tolerance
+    // 1 %) is 3 units past the edge: the calibration must stop well before its budget of
+    // 40, unverified, and say that `a` sits at its upper bound.
+    let f = |p: &[f64]| vec![10.0 + 5.0 * p[0]];
+    let mut e = noisy(&f, 0.1, 5);
+    let opts = Options {
+        tolerance: Some(0.01),
+        seed: 6,
+        give_up: Some(1e-3),
+        ..Options::default()
+    };
+    let c = calibrate(&one_target(18.0, 0.0), &mut e, &opts).unwrap();
+    assert!(!c.verified && c.gave_up, "{}", c.reason);
+    assert!(c.runs_used <= 20, "{} runs: {}", c.runs_used, c.reason);
+    assert!(c.reason.contains("a at its upper bound"), "{}", c.reason);
+    // the best compromise is the edge (within 0.05 coded)
+    assert!(c.point[0] > 0.95, "{:?}", c.point);
+}
+
+#[test]
+fn a_reachable_target_is_not_given_up() {
+    // the same line and noise with a target of 14 inside its range: verified, and the
+    // give-up rule never fires on the way
+    let f = |p: &[f64]| vec![10.0 + 5.0 * p[0]];
+    for seed in 1..=8 {
+        let mut e = noisy(&f, 0.1, seed);
+        let opts = Options {
+            tolerance: Some(0.01),
+            seed,
+            give_up: Some(1e-3),
+            ..Options::default()
+        };
+        let c = calibrate(&one_target(14.0, 0.0), &mut e, &opts).unwrap();
+        assert!(c.verified && !c.gave_up, "seed {seed}: {}", c.reason);
+    }
+}

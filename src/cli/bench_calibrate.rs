@@ -15,7 +15,7 @@ pub struct Args {
     /// Seeds (study seeds 1 … N) per case and method
     #[arg(long, default_value_t = 10)]
     pub seeds: u64,
-    /// Cases: eq12, valley, two (comma-separated), or all
+    /// Cases: eq12, valley, two, sparse, bimodal, unreachable, inconsistent (comma-separated), or all
     #[arg(long, default_value = "all")]
     pub cases: String,
     /// Methods: calibrate, classic (comma-separated), or all
@@ -31,7 +31,7 @@ pub struct Args {
 
 #[derive(clap::Args, Debug)]
 pub struct SynthArgs {
-    /// The case: eq12, valley or two
+    /// The case (one of bench-calibrate's)
     pub case: String,
     /// The run's seed
     #[arg(long)]
@@ -51,6 +51,21 @@ struct Case {
     responses: &'static [(&'static str, &'static str, &'static str, f64, f64)],
     tolerance_percent: f64,
     truth: fn(&[f64]) -> Vec<f64>,
+    /// The scatter's shape: Gaussian, or a two-mode mixture (a heap that stands at one
+    /// of two heights) of the same sd.
+    noise: Noise,
+    /// Whether a run can meet the targets somewhere in the box (`false`: the right
+    /// answer is "not verified", reached without spending the budget).
+    reachable: bool,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Noise {
+    Gaussian,
+    /// With probability 0.3 the run lands in the upper mode: the draw is
+    /// sd·(0.566 z + 1.8 m − 0.54) with m ∈ {0, 1}: mean 0, sd 1.0, two modes 3.2 of
+    /// their own sds apart.
+    Bimodal,
 }
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
@@ -78,6 +93,17 @@ fn valley(x: &[f64]) -> Vec<f64> {
     vec![20.0 + 40.0 * (b - a * a).powi(2) + 1.25 * (1.0 - a).powi(2)]
 }
 
+/// Five factors of which two carry the response (and a third a little): the calibrator
+/// must find the few that matter without a screen.
+fn sparse(x: &[f64]) -> Vec<f64> {
+    vec![30.0 + 3.0 * x[1] - 2.0 * x[3] + 1.0 * x[1] * x[3] + 0.3 * x[0]]
+}
+
+/// A smooth response whose run-to-run scatter is bimodal (see [`Noise::Bimodal`]).
+fn bimodal(x: &[f64]) -> Vec<f64> {
+    vec![7.0 + 1.2 * x[0] + 0.6 * x[1] - 0.4 * x[0] * x[0]]
+}
+
 /// Two responses of three factors, two targets: a curve of solutions.
 fn two(x: &[f64]) -> Vec<f64> {
     let (a, b, c) = (x[0], x[1], x[2]);
@@ -87,7 +113,7 @@ fn two(x: &[f64]) -> Vec<f64> {
     ]
 }
 
-const CASES: [Case; 3] = [
+const CASES: [Case; 7] = [
     Case {
         name: "eq12",
         what: "the study's eq. 12 over its Box–Behnken region, noise sd 0.45° (its pure error)",
@@ -100,6 +126,8 @@ const CASES: [Case; 3] = [
         responses: &[("angle", "repose_angle(on plate)", "41.27 deg", 0.45, DEG)],
         tolerance_percent: 1.13,
         truth: eq12,
+        noise: Noise::Gaussian,
+        reachable: true,
     },
     Case {
         name: "valley",
@@ -108,6 +136,8 @@ const CASES: [Case; 3] = [
         responses: &[("angle", "repose_angle(on plate)", "22 deg", 0.2, DEG)],
         tolerance_percent: 2.0,
         truth: valley,
+        noise: Noise::Gaussian,
+        reachable: true,
     },
     Case {
         name: "two",
@@ -119,7 +149,73 @@ const CASES: [Case; 3] = [
         ],
         tolerance_percent: 2.0,
         truth: two,
+        noise: Noise::Gaussian,
+        reachable: true,
     },
+    Case {
+        name: "sparse",
+        what: "five factors, two of which carry the response, noise sd 0.3°",
+        params: &[
+            ("a", 0.1, 0.9),
+            ("b", 0.1, 0.9),
+            ("c", 0.1, 0.9),
+            ("d", 0.1, 0.9),
+            ("e", 0.1, 0.9),
+        ],
+        responses: &[("angle", "repose_angle(on plate)", "33.2 deg", 0.3, DEG)],
+        tolerance_percent: 2.0,
+        truth: sparse,
+        noise: Noise::Gaussian,
+        reachable: true,
+    },
+    Case {
+        name: "bimodal",
+        what: "a heap height whose scatter is bimodal (30 % of runs in the upper mode), sd 0.35 mm",
+        params: &[("a", 0.2, 0.8), ("b", 0.2, 0.8)],
+        responses: &[("height", "pile_height(on plate)", "7.6 mm", 0.35, 1e-3)],
+        tolerance_percent: 4.0,
+        truth: bimodal,
+        noise: Noise::Bimodal,
+        reachable: true,
+    },
+    Case {
+        name: "unreachable",
+        what: "the study's eq. 12 with a target of 51°, above its largest value in the box (48.4°)",
+        params: &[
+            ("x1", 0.38, 0.54),
+            ("x4", 0.2, 0.4),
+            ("x8", 0.24, 0.52),
+            ("x11", 0.26, 0.38),
+        ],
+        responses: &[("angle", "repose_angle(on plate)", "51 deg", 0.45, DEG)],
+        tolerance_percent: 1.13,
+        truth: eq12,
+        noise: Noise::Gaussian,
+        reachable: false,
+    },
+    Case {
+        name: "inconsistent",
+        what: "two's responses with targets each reachable alone but not together (angle 40.5° allows a density of at most 1562 kg/m³; 1620 asked)",
+        params: &[("a", 0.2, 0.8), ("b", 0.2, 0.8), ("c", 0.2, 0.8)],
+        responses: &[
+            ("angle", "repose_angle(on plate)", "40.5 deg", 0.5, DEG),
+            ("density", "bulk_density(body cup)", "1620 kg/m3", 8.0, 1.0),
+        ],
+        tolerance_percent: 2.0,
+        truth: two,
+        noise: Noise::Gaussian,
+        reachable: false,
+    },
+];
+
+const CASE_NAMES: [&str; 7] = [
+    "eq12",
+    "valley",
+    "two",
+    "sparse",
+    "bimodal",
+    "unreachable",
+    "inconsistent",
 ];
 
 fn coded(case: &Case, natural: &[f64]) -> Vec<f64> {
@@ -162,7 +258,15 @@ pub fn synth(args: &SynthArgs) -> ExitCode {
         .iter()
         .zip(&y)
         .map(|((name, _, _, sd, si), v)| {
-            let noisy = (v + sd * crate::calibrate::normal(&mut rng)) * si;
+            let z = crate::calibrate::normal(&mut rng);
+            let e = match case.noise {
+                Noise::Gaussian => z,
+                Noise::Bimodal => {
+                    let upper = f64::from(u8::from(rng.next_f64() < 0.3));
+                    0.566 * z + 1.8 * upper - 0.54
+                }
+            };
+            let noisy = (v + sd * e) * si;
             format!("\"{name}\": {noisy:e}")
         })
         .collect();
@@ -231,6 +335,8 @@ struct Outcome {
     verified: bool,
     /// Relative error (%) of the truth at the final point, worst over the responses.
     truth_error: f64,
+    /// A calibration stopped before its budget: no point was plausible.
+    gave_up: bool,
 }
 
 fn run_one(
@@ -286,7 +392,12 @@ fn run_one(
             })
             .fold(0.0, f64::max)
     });
+    let gave_up = c.stages.iter().any(|s| match s {
+        StageResult::Calibrate(k) => k.gave_up,
+        _ => false,
+    });
     Ok(Outcome {
+        gave_up,
         sims: hashes.len(),
         verified: c.verdict.status == "verified",
         truth_error,
@@ -314,7 +425,7 @@ pub fn run(args: &Args) -> ExitCode {
             list.split(',').map(|s| s.trim().to_string()).collect()
         }
     };
-    let cases = pick(&args.cases, &["eq12", "valley", "two"]);
+    let cases = pick(&args.cases, &CASE_NAMES);
     let methods = pick(&args.methods, &["calibrate", "classic"]);
     let dir = args.dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("calib-bench-calibrate-{}", std::process::id()))
@@ -324,12 +435,12 @@ pub fn run(args: &Args) -> ExitCode {
         return ExitCode::from(2);
     }
     println!(
-        "| case | method | seeds | verified | median sims | worst sims | worst truth error (%) |"
+        "| case | method | seeds | verified | right | median sims | worst sims | worst truth error (%) |"
     );
-    println!("|---|---|---:|---:|---:|---:|---:|");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|");
     for name in &cases {
         let Some(case) = CASES.iter().find(|c| c.name == name) else {
-            eprintln!("error: unknown case `{name}` (eq12, valley, two)");
+            eprintln!("error: unknown case `{name}` ({})", CASE_NAMES.join(", "));
             return ExitCode::from(2);
         };
         for m in &methods {
@@ -338,22 +449,24 @@ pub fn run(args: &Args) -> ExitCode {
                 return ExitCode::from(2);
             }
             let mut sims = Vec::new();
-            let (mut ok, mut worst_truth) = (0, 0.0f64);
+            let (mut ok, mut right, mut worst_truth) = (0, 0, 0.0f64);
             for seed in 1..=args.seeds {
                 match run_one(case, m, seed, &dir, args.jobs.max(1)) {
                     Ok(o) => {
                         eprintln!(
                             "  {name} {m} seed {seed}: {} simulations, {}, truth {:.2} % off",
                             o.sims,
-                            if o.verified {
-                                "verified"
-                            } else {
-                                "NOT verified"
+                            match (o.verified, o.gave_up) {
+                                (true, _) => "verified",
+                                (false, true) => "NOT verified (stopped early: out of reach)",
+                                (false, false) => "NOT verified",
                             },
                             o.truth_error
                         );
                         sims.push(o.sims);
                         ok += usize::from(o.verified);
+                        // verified where the targets can be met, not where they cannot
+                        right += usize::from(o.verified == case.reachable);
                         worst_truth = worst_truth.max(o.truth_error);
                     }
                     Err(e) => {
@@ -364,7 +477,7 @@ pub fn run(args: &Args) -> ExitCode {
             }
             let worst = sims.iter().copied().max().unwrap_or(0);
             println!(
-                "| {name} | {m} | {} | {ok} | {} | {worst} | {:.2} |",
+                "| {name} | {m} | {} | {ok} | {right} | {} | {worst} | {:.2} |",
                 args.seeds,
                 median(&mut sims),
                 worst_truth

@@ -564,6 +564,7 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                 noise_sd,
                 consistent,
                 from_calibration,
+                others,
             } => {
                 out.push(Block::Heading(2, "Verification".into()));
                 if *from_calibration {
@@ -592,15 +593,47 @@ pub(crate) fn document(c: &Campaign, p: &Provenance, plots: &[Plot]) -> Vec<Bloc
                         opt(study_error(*mean, *target)),
                     )),
                     Inline::Strong(
-                        match passed {
-                            Some(true) => "passed",
-                            Some(false) => "failed",
-                            None => "no target",
+                        match (passed, others.is_empty()) {
+                            (None, _) => "no target",
+                            (Some(p), true) => pass_word(*p),
+                            // this target's own test; `passed` needs every target
+                            (Some(_), false) => pass_word(
+                                relative_error_percent.is_some_and(|r| r <= *tolerance_percent)
+                                    && *consistent != Some(false),
+                            ),
                         }
                         .into(),
                     ),
                     t("."),
                 ]));
+                if !others.is_empty() {
+                    let mut tb = Table::new("target");
+                    tb.col("runs")
+                        .col("mean")
+                        .col("measured")
+                        .col("off (%)")
+                        .col("band")
+                        .col("result");
+                    for o in others {
+                        let c = &o.check;
+                        tb.rows.push(vec![
+                            c.label.clone(),
+                            c.runs.iter().map(|v| f4(*v)).collect::<Vec<_>>().join(", "),
+                            format!("{} {}", f4(c.mean), o.unit),
+                            format!("{} {}", f4(c.target), o.unit),
+                            f4(c.relative_error_percent),
+                            format!("± {} {}", f4(c.band), o.unit),
+                            pass_word(c.passed).into(),
+                        ]);
+                    }
+                    out.push(para("The other measured targets, tested the same way (the verification passes only if every target does):"));
+                    out.push(Block::Table(tb));
+                    out.push(Block::Para(vec![
+                        t("Every target: "),
+                        Inline::Strong(pass_word(*passed == Some(true)).into()),
+                        t("."),
+                    ]));
+                }
                 let level = short(100.0 * prediction_level);
                 out.push(match (prediction_interval, inside_prediction_interval) {
                     (Some([lo, hi]), Some(inside)) => Block::Para(vec![
@@ -885,4 +918,12 @@ pub(crate) fn to_markdown(doc: &[Block], plots: &[Plot]) -> String {
         }
     }
     s
+}
+
+fn pass_word(passed: bool) -> &'static str {
+    if passed {
+        "passed"
+    } else {
+        "failed"
+    }
 }

@@ -152,20 +152,10 @@ fn with_unit(name: &str, unit: &str) -> String {
 
 /// A number for a CSV: `digits` significant digits, trailing zeros dropped, ASCII.
 pub(crate) fn sig(v: f64, digits: i32) -> String {
-    if v == 0.0 || !v.is_finite() {
-        return if v.is_finite() {
-            "0".into()
-        } else {
-            String::new()
-        };
-    }
-    let e = v.abs().log10().floor() as i32;
-    let d = (digits - 1 - e).max(0) as usize;
-    let s = format!("{v:.d$}");
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    if v.is_finite() {
+        crate::units::sig(v, digits)
     } else {
-        s
+        String::new()
     }
 }
 

@@ -155,7 +155,62 @@ pub enum StageResult {
         consistent: Option<bool>,
         /// The runs are the calibration's own last verification, not new ones.
         from_calibration: bool,
+        /// The other measured targets, each tested the same way; `passed` needs all.
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        others: Vec<OtherTarget>,
     },
+}
+
+/// A measured target of a verification besides its first (whose test is the stage's own
+/// fields).
+#[derive(Clone, Debug, Serialize)]
+pub struct OtherTarget {
+    pub unit: String,
+    #[serde(flatten)]
+    pub check: calibrate::TargetCheck,
+}
+
+/// Objective k's run-to-run sd and the test's t quantile, from its runs.
+type NoiseOf<'a> = dyn Fn(usize, &[f64]) -> (f64, f64) + 'a;
+
+/// The tests of `objectives[1..]` (those with a measured value) on replicate runs `ys`
+/// (one value per objective each); `noise(k, runs)` gives objective k's run-to-run sd
+/// and the test's t quantile.
+fn other_targets(
+    spec: &Spec,
+    objectives: &[Objective],
+    ys: &[Vec<f64>],
+    tolerance: f64,
+    noise: &NoiseOf<'_>,
+) -> Vec<OtherTarget> {
+    objectives
+        .iter()
+        .enumerate()
+        .skip(1)
+        .filter_map(|(k, o)| {
+            let value = o.target?;
+            let runs: Vec<f64> = ys.iter().filter_map(|r| r.get(k).copied()).collect();
+            let (sd, t) = noise(k, &runs);
+            let target = calibrate::Target {
+                label: o.label(),
+                value,
+                u: measurement_u(spec, o),
+            };
+            Some(OtherTarget {
+                unit: o.unit.clone(),
+                check: calibrate::check(&target, runs, sd, Some(tolerance), t),
+            })
+        })
+        .collect()
+}
+
+/// The sample sd of `v` and its degrees of freedom (none for fewer than two values).
+fn sample_sd(v: &[f64]) -> Option<(f64, usize)> {
+    (v.len() > 1).then(|| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+        (var.sqrt(), v.len() - 1)
+    })
 }
 
 /// A `calibrate` stage (or the classic chain's follow-up after a failed verification).
@@ -172,6 +227,8 @@ pub struct CalibrateOut {
     pub budget: usize,
     pub verified: bool,
     pub reason: String,
+    /// It stopped before its budget: no point of its box was plausible (out of reach).
+    pub gave_up: bool,
     /// The verified point (else the most promising one), natural units.
     pub point: IndexMap<String, f64>,
     pub coded: Vec<f64>,
@@ -534,16 +591,7 @@ impl Ctx<'_> {
 
 /// A number as the reports write it: four significant digits, no float noise.
 fn fmt_num(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() {
-        return format!("{v}");
-    }
-    let digits = (3 - v.abs().log10().floor() as i32).max(0) as usize;
-    let s = format!("{v:.digits$}");
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        s
-    }
+    crate::units::sig(v, 4)
 }
 
 /// Design-Expert's warnings on a reduced response-surface fit: the model is not
@@ -696,9 +744,10 @@ fn verdict(stages: &[StageResult], stopped: Option<&str>) -> Verdict {
             passed,
             measurement_u,
             consistent,
+            others,
             ..
         }) => {
-            let numbers = format!(
+            let mut numbers = format!(
                 "{response} mean of {} runs {} {unit} against the measured {}{} {unit} ({} % off, tolerance {} %{}) at {}",
                 runs.len(),
                 fmt_num(*mean),
@@ -716,6 +765,12 @@ fn verdict(stages: &[StageResult], stopped: Option<&str>) -> Verdict {
                 },
                 describe_point(factors)
             );
+            if !others.is_empty() {
+                let checks: Vec<calibrate::TargetCheck> =
+                    others.iter().map(|o| o.check.clone()).collect();
+                let units: Vec<String> = others.iter().map(|o| o.unit.clone()).collect();
+                numbers.push_str(&format!("; {}", describe_checks(&checks, &units)));
+            }
             // after a calibration that spent its budget, this verification is its last word
             let unverified = stages.iter().find_map(|s| match s {
                 StageResult::Calibrate(c) if !c.follow_up && !c.verified => Some(c.reason.clone()),
@@ -756,12 +811,13 @@ fn describe_checks(checks: &[calibrate::TargetCheck], units: &[String]) -> Strin
         .zip(units)
         .map(|(t, u)| {
             format!(
-                "{} mean {} {u} against {} {u} ({} % off, band ± {} {u})",
+                "{} mean {} {u} against {} {u} ({} % off, band ± {} {u}){}",
                 t.label,
                 fmt_num(t.mean),
                 fmt_num(t.target),
                 fmt_num(t.relative_error_percent),
-                fmt_num(t.band)
+                fmt_num(t.band),
+                if t.passed { "" } else { ": failed" }
             )
         })
         .collect::<Vec<_>>()
@@ -814,6 +870,7 @@ impl Ctx<'_> {
             budget: cal.budget,
             verified: cal.verified,
             reason: cal.reason.clone(),
+            gave_up: cal.gave_up,
             point: nat(&cal.point),
             coded: cal.point.clone(),
             predicted: per_target(&cal.predicted),
@@ -903,8 +960,22 @@ impl Ctx<'_> {
         tolerance: f64,
     ) -> Result<StageResult, String> {
         let primary = &objectives[0];
-        let (runs, noise, from_calibration) = match cal.verifications.last() {
-            Some(v) if v.passed => (v.targets[0].runs.clone(), v.targets[0].noise_sd, true),
+        let (runs, noise, from_calibration, others) = match cal.verifications.last() {
+            Some(v) if v.passed => {
+                let others = v.targets.iter().zip(&out.units).skip(1);
+                let others = others
+                    .map(|(t, unit)| OtherTarget {
+                        unit: unit.clone(),
+                        check: t.clone(),
+                    })
+                    .collect();
+                (
+                    v.targets[0].runs.clone(),
+                    v.targets[0].noise_sd,
+                    true,
+                    others,
+                )
+            }
             _ => {
                 let point = Point {
                     factors: out.factors.clone(),
@@ -912,7 +983,14 @@ impl Ctx<'_> {
                     natural: out.point.values().copied().collect(),
                 };
                 let ys = self.evaluate(StageKind::Verify, &vec![point; replicates], objectives)?;
-                (ys.iter().map(|r| r[0]).collect(), cal.noise_sd[0], false)
+                let sd = |k: usize, _: &[f64]| (cal.noise_sd.get(k).copied().unwrap_or(0.0), Z95);
+                let others = other_targets(self.spec, objectives, &ys, tolerance, &sd);
+                (
+                    ys.iter().map(|r| r[0]).collect(),
+                    cal.noise_sd[0],
+                    false,
+                    others,
+                )
             }
         };
         let mut r = verify_result(
@@ -925,6 +1003,7 @@ impl Ctx<'_> {
             Some((noise, usize::MAX)),
             None,
             from_calibration,
+            others,
         );
         // The calibration's own verification decided with every target and its own t;
         // the stage reports that decision rather than re-deciding on the primary alone.
@@ -966,21 +1045,21 @@ impl Ctx<'_> {
         let y: Vec<f64> = ys.iter().map(|r| r[0]).collect();
         // The primary objective's reduced fit, at the verified setting.
         let level = 1.0 - alpha;
-        let fit = surface.and_then(|s| s.fits.first());
         let interval = surface.and_then(|s| {
             let coded = crate::doe::to_coded(natural, &s.ranges);
             stats::prediction_interval(s.fits.first()?, &coded, y.len(), level)
         });
         // The run-to-run sd: the fit's √MSE (its residual df), else the runs' own.
-        let noise = fit
-            .and_then(|f| f.mse.map(|m| (m.sqrt(), f.residual_df)))
-            .or_else(|| {
-                (y.len() > 1).then(|| {
-                    let m = y.iter().sum::<f64>() / y.len() as f64;
-                    let v = y.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (y.len() - 1) as f64;
-                    (v.sqrt(), y.len() - 1)
-                })
-            });
+        let noise_of = |k: usize, runs: &[f64]| {
+            surface
+                .and_then(|s| s.fits.get(k))
+                .and_then(|f| f.mse.map(|m| (m.sqrt(), f.residual_df)))
+                .or_else(|| sample_sd(runs))
+        };
+        let noise = noise_of(0, &y);
+        let sd =
+            |k: usize, runs: &[f64]| noise_of(k, runs).map_or((0.0, Z95), |(s, df)| (s, t95(df)));
+        let others = other_targets(self.spec, objectives, &ys, tolerance, &sd);
         let r = verify_result(
             self.spec,
             &objectives[0],
@@ -991,6 +1070,7 @@ impl Ctx<'_> {
             noise,
             interval.map(|i| (level, i)),
             false,
+            others,
         );
         Ok((r, ys))
     }
@@ -1010,6 +1090,7 @@ fn verify_result(
     noise: Option<(f64, usize)>,
     interval: Option<(f64, [f64; 2])>,
     from_calibration: bool,
+    others: Vec<OtherTarget>,
 ) -> StageResult {
     let n = runs.len().max(1) as f64;
     let mean = runs.iter().sum::<f64>() / n;
@@ -1017,12 +1098,7 @@ fn verify_result(
     let u = measurement_u(spec, o);
     let consistent = match (o.target, noise) {
         (Some(t), Some((s, df))) if df > 0 => {
-            let q = if df == usize::MAX {
-                1.959_964
-            } else {
-                stats::dist::t_quantile_upper(0.025, df as f64).unwrap_or(1.959_964)
-            };
-            Some((mean - t).abs() <= q * (u * u + s * s / n).sqrt())
+            Some((mean - t).abs() <= t95(df) * (u * u + s * s / n).sqrt())
         }
         _ => None,
     };
@@ -1037,7 +1113,8 @@ fn verify_result(
         target: o.target,
         relative_error_percent: rel,
         tolerance_percent: tolerance * 100.0,
-        passed: within.map(|w| w && consistent != Some(false)),
+        passed: within
+            .map(|w| w && consistent != Some(false) && others.iter().all(|o| o.check.passed)),
         prediction_level: interval.map_or(0.95, |(l, _)| l),
         prediction_interval: interval.map(|(_, i)| i),
         inside_prediction_interval: interval.map(|(_, [lo, hi])| (lo..=hi).contains(&mean)),
@@ -1045,5 +1122,18 @@ fn verify_result(
         noise_sd: noise.map(|(s, _)| s),
         consistent,
         from_calibration,
+        others,
+    }
+}
+
+/// The normal 97.5 % quantile: a two-sided 95 % test with a known sd.
+const Z95: f64 = 1.959_964;
+
+/// The two-sided 95 % t quantile with `df` degrees of freedom (usize::MAX: normal).
+fn t95(df: usize) -> f64 {
+    if df == usize::MAX {
+        Z95
+    } else {
+        stats::dist::t_quantile_upper(0.025, df as f64).unwrap_or(Z95)
     }
 }

@@ -12,6 +12,11 @@ use crate::plan::{self, Objective, Point};
 use crate::stats::{self, Fit, FitOptions, Model, Order};
 use serde::Serialize;
 
+/// A `calibrate` stage (and the chain's follow-up) stops, unverified, once no point of its
+/// box has a 1-in-1000 chance to pass in two rounds in a row: an out-of-reach target
+/// is said after a few rounds, not after the whole budget.
+const GIVE_UP: f64 = 1e-3;
+
 /// A stage of the campaign, by what it does: the stage names of the runs, the events and
 /// the reports come from here (and the spec's recorded tables are keyed by them).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -504,6 +509,7 @@ impl Walk<'_> {
             tolerance: Some(tolerance),
             seed: spec.study.seed,
             prior,
+            give_up: Some(GIVE_UP),
             ..calibrate::Options::default()
         };
         let (out, cal) = ctx.calibrate(
@@ -567,6 +573,7 @@ impl Walk<'_> {
                 tolerance: Some(tolerance),
                 seed: ctx.spec.study.seed,
                 prior,
+                give_up: Some(GIVE_UP),
                 ..calibrate::Options::default()
             };
             let (follow, _) = ctx.calibrate(
