@@ -1,22 +1,37 @@
-//! Same scene and seed → the same bits on 1 and 2 threads, for the engine's scene kinds:
+//! Same scene and seed → the same bits on 1 and 2 threads and with every pair kernel
+//! (scalar, and the vector lanes at the x86-64 baseline and with AVX), for the engine's
+//! scene kinds:
 //! the sphere pour of `calib bench`, the rod pour (five-sphere clumps) on a 7 200-triangle
 //! bumpy mesh floor with JKR cohesion and EPSD rolling, and rods mixed with spheres fed at
 //! a rate into a rising, spinning tube — several neighbour blocks each (cross-block pairs
-//! and the gather exercised). Exact equality: there is no tolerance.
+//! and the gather exercised), and the sphere pour with EPSD rolling (the lanes' EPSD law;
+//! the JKR pairs go through the scalar law in every kernel). Exact equality: there is no
+//! tolerance.
 use calib::cli::bench::{pour_scene, rods_scene};
 use calib::dem::geometry::{Mesh, Motion, Vec3};
-use calib::dem::{FactoryItem, Rolling, RunOptions, Scene, Shape, Simulation, Template, WallSpec};
+use calib::dem::{
+    FactoryItem, Kernel, Rolling, RunOptions, Scene, Shape, Simulation, Template, WallSpec,
+};
 use std::sync::Arc;
 
 /// Bits of every sphere centre, body velocity and spin, and the kinetic energy, after
 /// `steps`; and the pair counts.
-fn state(scene: &Scene, steps: u64, threads: usize) -> (Vec<u64>, (usize, usize, usize)) {
+fn state(
+    scene: &Scene,
+    steps: u64,
+    threads: usize,
+    kernel: Kernel,
+) -> (Vec<u64>, (usize, usize, usize)) {
     let opts = RunOptions {
         threads,
         seed: 3,
         snapshot_every: None,
     };
     let mut sim = Simulation::new(scene, &opts).unwrap();
+    sim.set_kernel(kernel);
+    if cfg!(target_arch = "x86_64") && kernel != Kernel::Avx {
+        assert_eq!(sim.kernel(), kernel, "the kernel asked for runs");
+    }
     sim.run_steps(steps).unwrap();
     let snap = sim.snapshot();
     let mut bits: Vec<u64> = Vec::new();
@@ -51,16 +66,26 @@ pub fn bumpy_floor() -> Mesh {
     Mesh::from_triangles(t).unwrap()
 }
 
+/// The scalar kernel on one thread is the reference; the vector kernels on one and two
+/// threads must give its bits.
 fn same_on_1_and_2_threads(name: &str, scene: &Scene, steps: u64) {
-    let (a, pa) = state(scene, steps, 1);
-    let (b, pb) = state(scene, steps, 2);
+    let (a, pa) = state(scene, steps, 1, Kernel::Scalar);
     eprintln!("{name}: pairs (listed, contacts, cross-block) {pa:?}");
     assert!(
         pa.1 > 0 && pa.2 > 0,
         "{name}: contacts and cross-block pairs wanted: {pa:?}"
     );
-    assert_eq!(pa, pb, "{name}: pair counts differ");
-    assert!(a == b, "{name}: states differ between 1 and 2 threads");
+    for (threads, kernel) in [(2, Kernel::Scalar), (1, Kernel::Sse2), (2, Kernel::Avx)] {
+        let (b, pb) = state(scene, steps, threads, kernel);
+        assert_eq!(
+            pa, pb,
+            "{name}: pair counts differ ({threads} threads, {kernel:?})"
+        );
+        assert!(
+            a == b,
+            "{name}: states differ: 1 thread scalar vs {threads} threads {kernel:?}"
+        );
+    }
 }
 
 #[test]
@@ -68,6 +93,14 @@ fn sphere_pour_is_thread_independent() {
     let mut s = pour_scene(2000, 3.0, 1.0);
     s.run.block_spheres = 500;
     same_on_1_and_2_threads("pour", &s, 3000);
+}
+
+#[test]
+fn sphere_pour_with_epsd_is_thread_independent() {
+    let mut s = pour_scene(2000, 3.0, 1.0);
+    s.contact.rolling = Rolling::Epsd;
+    s.run.block_spheres = 500;
+    same_on_1_and_2_threads("pour, EPSD", &s, 3000);
 }
 
 #[test]

@@ -11,7 +11,7 @@
 use super::Format;
 use crate::dem::geometry::{Mesh, Plane, Surface, Vec3, WallContact};
 use crate::dem::{
-    ContactModel, Factory, FactoryItem, Interaction, Material, Region, Rolling, RunControl,
+    ContactModel, Factory, FactoryItem, Interaction, Kernel, Material, Region, Rolling, RunControl,
     RunOptions, Scene, Shape, Simulation, Template, Timestep, WallSpec,
 };
 use std::process::ExitCode;
@@ -49,6 +49,19 @@ pub struct Args {
     /// square (0: the analytic plane): what a mesh wall costs beside a flat one.
     #[arg(long, default_value_t = 0)]
     pub floor_triangles: usize,
+    /// The pair kernel: `best` (AVX lanes where the CPU has AVX, else SSE2 lanes), `avx`,
+    /// `sse2` or `scalar` (the reference). All give the same bits.
+    #[arg(long, value_enum, default_value_t = KernelArg::Best)]
+    pub kernel: KernelArg,
+}
+
+/// `--kernel` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KernelArg {
+    Best,
+    Avx,
+    Sse2,
+    Scalar,
 }
 
 /// Bench cases.
@@ -220,6 +233,7 @@ struct One {
     pairs: (usize, usize, usize),
     /// Wall seconds in (rebuild, pair pass, body pass) over the timed steps.
     passes: [f64; 3],
+    kernel: Kernel,
 }
 
 fn one(args: &Args) -> Result<One, String> {
@@ -238,6 +252,12 @@ fn one(args: &Args) -> Result<One, String> {
         snapshot_every: None,
     };
     let mut sim = Simulation::new(&scene, &opts).map_err(|e| e.to_string())?;
+    sim.set_kernel(match args.kernel {
+        KernelArg::Best | KernelArg::Avx => Kernel::Avx,
+        KernelArg::Sse2 => Kernel::Sse2,
+        KernelArg::Scalar => Kernel::Scalar,
+    });
+    let kernel = sim.kernel();
     sim.run_steps(1).map_err(|e| e.to_string())?;
     let r0 = sim.neighbour_rebuilds();
     let p0 = sim.pass_seconds();
@@ -259,6 +279,7 @@ fn one(args: &Args) -> Result<One, String> {
             let p1 = sim.pass_seconds();
             [0, 1, 2].map(|k| p1[k] - p0[k])
         },
+        kernel,
     })
 }
 
@@ -297,6 +318,7 @@ pub fn run(args: &Args) -> ExitCode {
                 runs.len()
             );
             println!("wall_s                {:.3}", last.wall_s);
+            println!("kernel                {:?}", last.kernel);
             println!(
                 "passes_s              rebuild {:.3}  pairs {:.3}  bodies {:.3}",
                 last.passes[0], last.passes[1], last.passes[2]
@@ -324,6 +346,7 @@ pub fn run(args: &Args) -> ExitCode {
                 "particle_steps_per_s": median,
                 "all_particle_steps_per_s": ps,
                 "wall_s": last.wall_s,
+                "kernel": format!("{:?}", last.kernel).to_lowercase(),
                 "passes_s": {
                     "rebuild": last.passes[0],
                     "pairs": last.passes[1],

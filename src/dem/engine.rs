@@ -14,7 +14,10 @@
 
 mod insert;
 mod kernels;
+mod lanes;
 mod neighbours;
+
+pub use lanes::Kernel;
 
 use super::contact::{History, PairLaw};
 use super::geometry::{Vec3, WallContact};
@@ -23,8 +26,7 @@ use super::scene::{Checked, Region, Rolling, RunOptions, Scene, WallSpec};
 use super::shape::MassProps;
 use super::snapshot::{BodySnap, Snapshot, SphereSnap};
 use kernels::{
-    body_kernel, pair_kernel, BodyChunk, BodyCtx, BodyReport, PairCtx, PairOut, PairTask, Rot,
-    Scatter, Store,
+    body_kernel, BodyChunk, BodyCtx, BodyReport, PairCtx, PairOut, PairTask, Rot, Scatter, Sink,
 };
 use nalgebra::UnitQuaternion;
 use rayon::prelude::*;
@@ -171,6 +173,9 @@ struct Pairs {
     cross_start: Vec<u32>,
     /// Per cross-block pair (index − `cross0`): force and torques of this step.
     out: Vec<PairOut>,
+    /// Per intra-block pair, with more than one thread: the forces of the block's pieces
+    /// after its first (see `pair_pass`).
+    intra_out: Vec<PairOut>,
     hist: Vec<History>,
     /// Per-pair constants R*, m* (fixed for rigid bodies; set at each rebuild).
     consts: Vec<[f64; 2]>,
@@ -201,6 +206,7 @@ impl Default for Pairs {
             j: Vec::new(),
             cross_start: vec![0],
             out: Vec::new(),
+            intra_out: Vec::new(),
             hist: Vec::new(),
             consts: Vec::new(),
             group: Vec::new(),
@@ -278,6 +284,37 @@ struct FactoryState {
     done: bool,
 }
 
+/// A block's intra pairs for the pair pass: the block, its pairs' histories and activity,
+/// its spheres' sums and its pairs' force slots.
+type BlockPairs<'a> = (
+    Block,
+    &'a mut [History],
+    &'a mut [u8],
+    &'a mut [[f64; 6]],
+    &'a mut [PairOut],
+);
+
+/// Splits the intra-block pair arrays and the sphere sums by block.
+#[allow(clippy::type_complexity)]
+fn split3<'a>(
+    blocks: &[Block],
+    mut h: &'a mut [History],
+    mut a: &'a mut [u8],
+    mut acc: &'a mut [[f64; 6]],
+) -> Vec<(&'a mut [History], (&'a mut [u8], &'a mut [[f64; 6]]))> {
+    let mut v = Vec::with_capacity(blocks.len());
+    for blk in blocks {
+        let (hb, hr) = std::mem::take(&mut h).split_at_mut(blk.k1 - blk.k0);
+        h = hr;
+        let (ab, ar) = std::mem::take(&mut a).split_at_mut(blk.k1 - blk.k0);
+        a = ar;
+        let (sb, sr) = std::mem::take(&mut acc).split_at_mut(blk.s1 - blk.s0);
+        acc = sr;
+        v.push((hb, (ab, sb)));
+    }
+    v
+}
+
 /// Step parameters shared by the kernels (read-only during a pass).
 #[derive(Clone, Copy, Debug)]
 struct StepParams {
@@ -336,6 +373,8 @@ pub struct Simulation {
     /// arrays (`u32::MAX`: none), until the next rebuild carries the histories over.
     removed_map: Option<Vec<u32>>,
     threads: usize,
+    /// The pair kernel (scalar or vector lanes: the same bits).
+    kernel: Kernel,
     pool: Arc<rayon::ThreadPool>,
     snapshot_every: Option<f64>,
     clock: Option<Clock>,
@@ -400,6 +439,7 @@ impl Simulation {
             settled: false,
             removed_map: None,
             threads: opts.threads,
+            kernel: Kernel::best(),
             pool: Arc::new(pool),
             snapshot_every: opts.snapshot_every,
             clock: None,
@@ -483,6 +523,20 @@ impl Simulation {
     }
     pub fn neighbour_rebuilds(&self) -> u64 {
         self.rebuilds
+    }
+    /// The pair kernel in use.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+    /// Chooses the pair kernel (to compare them: every kernel gives the same bits). A
+    /// vector kernel this CPU cannot run is replaced by the best one it can.
+    pub fn set_kernel(&mut self, k: Kernel) {
+        let best = Kernel::best();
+        self.kernel = match (k, best) {
+            (Kernel::Scalar, _) => Kernel::Scalar,
+            (Kernel::Avx, b) | (Kernel::Sse2, b @ Kernel::Scalar) => b,
+            (Kernel::Sse2, _) => Kernel::Sse2,
+        };
     }
     /// Wall seconds spent so far in (neighbour rebuilds, pair passes, body passes).
     pub fn pass_seconds(&self) -> [f64; 3] {
@@ -868,63 +922,133 @@ impl Simulation {
         };
         // Tasks: each block's intra pairs (scattered into the block's sums), then chunks of
         // the cross pairs (stored). Every pair's result is independent of the tasks.
-        let mut tasks = Vec::with_capacity(self.pairs.blocks.len() + 8);
-        {
-            let (mut h, hc) = self.pairs.hist.split_at_mut(self.pairs.cross0);
-            let (mut a, ac) = self.pairs.active.split_at_mut(self.pairs.cross0);
-            let mut acc: &mut [[f64; 6]] = &mut self.acc;
-            for blk in &self.pairs.blocks {
-                let (hb, hr) = std::mem::take(&mut h).split_at_mut(blk.k1 - blk.k0);
-                h = hr;
-                let (ab, ar) = std::mem::take(&mut a).split_at_mut(blk.k1 - blk.k0);
-                a = ar;
-                let (sb, sr) = std::mem::take(&mut acc).split_at_mut(blk.s1 - blk.s0);
-                acc = sr;
-                tasks.push(PairTask::Intra {
-                    k0: blk.k0,
-                    s0: blk.s0,
-                    acc: sb,
-                    h: hb,
-                    a: ab,
-                });
+        let kernel = self.kernel;
+        let run = |t: PairTask| t.run(kernel, &ctx);
+        // The first offending pair (lowest index) wins: independent of the tasks.
+        let best = |a: (f64, usize), b: (f64, usize)| if b.1 < a.1 { b } else { a };
+        let worst = if self.threads == 1 {
+            let (h, hc) = self.pairs.hist.split_at_mut(self.pairs.cross0);
+            let (a, ac) = self.pairs.active.split_at_mut(self.pairs.cross0);
+            let mut w = (0.0, usize::MAX);
+            for (blk, (h, (a, acc))) in
+                self.pairs
+                    .blocks
+                    .iter()
+                    .zip(split3(&self.pairs.blocks, h, a, &mut self.acc))
+            {
+                w = best(
+                    w,
+                    run(PairTask::Intra {
+                        k0: blk.k0,
+                        s0: blk.s0,
+                        acc,
+                        h,
+                        a,
+                    }),
+                );
+            }
+            let k0 = self.pairs.cross0;
+            best(
+                w,
+                run(PairTask::Cross {
+                    k0,
+                    out: &mut self.pairs.out,
+                    h: hc,
+                    a: ac,
+                }),
+            )
+        } else {
+            // A block's intra pairs are summed in pair order; to share a large block
+            // between threads, it is cut into pieces: the first scatters into the block's
+            // sums as it goes, the others store their forces, which are then added in pair
+            // order: the same additions in the same order as one piece.
+            let piece = (self.pairs.cross0.div_ceil(self.threads * 4)).max(1024);
+            self.pairs
+                .intra_out
+                .resize(self.pairs.cross0, PairOut::default());
+            let (h, hc) = self.pairs.hist.split_at_mut(self.pairs.cross0);
+            let (a, ac) = self.pairs.active.split_at_mut(self.pairs.cross0);
+            let mut io: &mut [PairOut] = &mut self.pairs.intra_out;
+            let mut blocks = Vec::with_capacity(self.pairs.blocks.len());
+            for (blk, (h, (a, acc))) in
+                self.pairs
+                    .blocks
+                    .iter()
+                    .zip(split3(&self.pairs.blocks, h, a, &mut self.acc))
+            {
+                let (o, rest) = std::mem::take(&mut io).split_at_mut(blk.k1 - blk.k0);
+                io = rest;
+                blocks.push((*blk, h, a, acc, o));
             }
             let nc = n - self.pairs.cross0;
-            let c = if self.threads == 1 {
-                nc.max(1)
-            } else {
-                nc.div_ceil(self.threads * 2).max(512)
-            };
-            for (q, ((o, h), a)) in self
+            let c = nc.div_ceil(self.threads * 2).max(512);
+            let cross: Vec<PairTask> = self
                 .pairs
                 .out
                 .chunks_mut(c)
                 .zip(hc.chunks_mut(c))
                 .zip(ac.chunks_mut(c))
                 .enumerate()
-            {
-                tasks.push(PairTask::Cross {
+                .map(|(q, ((out, h), a))| PairTask::Cross {
                     k0: self.pairs.cross0 + q * c,
-                    out: o,
+                    out,
                     h,
                     a,
-                });
-            }
-        }
-        let run = |t: PairTask| match t {
-            PairTask::Intra { k0, s0, acc, h, a } => {
-                pair_kernel(&ctx, k0, &mut Scatter { acc, s0 }, h, a)
-            }
-            PairTask::Cross { k0, out, h, a } => pair_kernel(&ctx, k0, &mut Store { out }, h, a),
-        };
-        // The first offending pair (lowest index) wins: independent of the tasks.
-        let best = |a: (f64, usize), b: (f64, usize)| if b.1 < a.1 { b } else { a };
-        let worst = if self.threads == 1 {
-            tasks.into_iter().map(run).fold((0.0, usize::MAX), best)
-        } else {
-            tasks
-                .into_par_iter()
-                .map(run)
-                .reduce(|| (0.0, usize::MAX), best)
+                })
+                .collect();
+            let (i, j) = (&self.pairs.i, &self.pairs.j);
+            let block = |(blk, h, a, acc, o): BlockPairs| {
+                let m = (blk.k1 - blk.k0).min(piece);
+                let (h0, hr) = h.split_at_mut(m);
+                let (a0, ar) = a.split_at_mut(m);
+                let mut tasks = vec![PairTask::Intra {
+                    k0: blk.k0,
+                    s0: blk.s0,
+                    acc: &mut *acc,
+                    h: h0,
+                    a: a0,
+                }];
+                for (q, ((out, h), a)) in o[m..]
+                    .chunks_mut(piece)
+                    .zip(hr.chunks_mut(piece))
+                    .zip(ar.chunks_mut(piece))
+                    .enumerate()
+                {
+                    tasks.push(PairTask::Cross {
+                        k0: blk.k0 + m + q * piece,
+                        out,
+                        h,
+                        a,
+                    });
+                }
+                let w = tasks
+                    .into_par_iter()
+                    .map(run)
+                    .reduce(|| (0.0, usize::MAX), best);
+                let mut sc = Scatter { acc, s0: blk.s0 };
+                for k in m..blk.k1 - blk.k0 {
+                    if a[k] != 0 {
+                        let kk = blk.k0 + k;
+                        sc.put(k, i[kk] as usize, j[kk] as usize, o[k]);
+                    }
+                }
+                w
+            };
+            let (wb, wc) = rayon::join(
+                || {
+                    blocks
+                        .into_par_iter()
+                        .map(block)
+                        .reduce(|| (0.0, usize::MAX), best)
+                },
+                || {
+                    cross
+                        .into_par_iter()
+                        .map(run)
+                        .reduce(|| (0.0, usize::MAX), best)
+                },
+            );
+            best(wb, wc)
         };
         if grouped {
             for (c, n) in self
@@ -1029,18 +1153,37 @@ impl Simulation {
         if nb == 0 {
             return Ok(());
         }
-        // Split bodies and their spheres into the blocks' mutable chunks.
-        let mut chunks = Vec::with_capacity(self.pairs.blocks.len());
+        // Split bodies and their spheres into mutable chunks: the blocks, cut further with
+        // more than one thread (each body's update reads only its own spheres' sums, the
+        // stored cross-block forces and its walls, so any cut gives the same bits).
+        let ns_all = self.sph.pos_r.len();
+        let target = if self.threads == 1 {
+            usize::MAX
+        } else {
+            ns_all.div_ceil(self.threads * 8).max(128)
+        };
+        let mut cuts: Vec<(usize, usize, usize, usize)> = Vec::new();
+        for blk in &self.pairs.blocks {
+            let (mut b0, mut s0) = (blk.b0, blk.s0);
+            for b in blk.b0..blk.b1 {
+                let end = self.bodies[b].first as usize + self.bodies[b].count as usize;
+                if end - s0 >= target || b + 1 == blk.b1 {
+                    cuts.push((b0, b + 1, s0, end));
+                    (b0, s0) = (b + 1, end);
+                }
+            }
+        }
+        let mut chunks = Vec::with_capacity(cuts.len());
         {
             let mut bodies: &mut [Body] = &mut self.bodies;
             let mut pr: &mut [[f64; 4]] = &mut self.sph.pos_r;
             let mut vel: &mut [[f64; 3]] = &mut self.sph.vel;
             let mut omg: &mut [[f64; 3]] = &mut self.sph.omega;
             let mut acc: &mut [[f64; 6]] = &mut self.acc;
-            for blk in &self.pairs.blocks {
-                let (bc, br) = std::mem::take(&mut bodies).split_at_mut(blk.b1 - blk.b0);
+            for &(b0, b1, s0, s1) in &cuts {
+                let (bc, br) = std::mem::take(&mut bodies).split_at_mut(b1 - b0);
                 bodies = br;
-                let ns = blk.s1 - blk.s0;
+                let ns = s1 - s0;
                 let (pc, prr) = std::mem::take(&mut pr).split_at_mut(ns);
                 pr = prr;
                 let (vc, vr) = std::mem::take(&mut vel).split_at_mut(ns);
@@ -1055,8 +1198,8 @@ impl Simulation {
                     vel: vc,
                     omega: oc,
                     acc: ac,
-                    s0: blk.s0,
-                    b0: blk.b0,
+                    s0,
+                    b0,
                 });
             }
         }

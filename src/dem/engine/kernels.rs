@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::dem::contact::{evaluate, Kin};
+use crate::dem::engine::lanes::Kernel;
 use nalgebra::{Matrix3, Quaternion};
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -31,7 +32,7 @@ pub(super) struct PairCtx<'a> {
 }
 
 #[inline(always)]
-fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+pub(super) fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
@@ -95,25 +96,102 @@ impl Sink for Scatter<'_> {
     }
 }
 
-pub(super) fn pair_kernel<S: Sink>(
-    ctx: &PairCtx,
-    start: usize,
-    sink: &mut S,
-    hist: &mut [History],
-    act: &mut [u8],
-) -> (f64, usize) {
-    let mut worst = (0.0f64, usize::MAX);
-    let gap = ctx.p.gap;
-    for (k, (h, ac)) in hist.iter_mut().zip(act.iter_mut()).enumerate() {
-        let kk = start + k;
+/// One task's listed pairs `start .. start + hist.len()`: their history and activity, and
+/// where their forces go.
+pub(super) struct Job<'a, S> {
+    pub(super) start: usize,
+    pub(super) sink: S,
+    pub(super) hist: &'a mut [History],
+    pub(super) act: &'a mut [u8],
+}
+
+impl<'a, S> Job<'a, S> {
+    pub(super) fn parts(self) -> (usize, S, &'a mut [History], &'a mut [u8]) {
+        (self.start, self.sink, self.hist, self.act)
+    }
+}
+
+/// Runs a task's pairs through `kernel`; returns the largest overlap fraction above the
+/// limit and its pair index (the first such pair).
+fn run_pairs<S: Sink>(kernel: Kernel, ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
+    match kernel {
+        Kernel::Scalar => pair_kernel(ctx, job),
+        v => super::lanes::pair_kernel_lanes(v, ctx, job),
+    }
+}
+
+impl PairTask<'_> {
+    /// Runs the task's pairs through `kernel` (see `run_pairs`).
+    pub(super) fn run(self, kernel: Kernel, ctx: &PairCtx) -> (f64, usize) {
+        match self {
+            PairTask::Intra { k0, s0, acc, h, a } => {
+                let job = Job {
+                    start: k0,
+                    sink: Scatter { acc, s0 },
+                    hist: h,
+                    act: a,
+                };
+                run_pairs(kernel, ctx, job)
+            }
+            PairTask::Cross { k0, out, h, a } => {
+                let job = Job {
+                    start: k0,
+                    sink: Store { out },
+                    hist: h,
+                    act: a,
+                };
+                run_pairs(kernel, ctx, job)
+            }
+        }
+    }
+}
+
+/// Listed pair `kk`: its spheres, their centres and radii `[x, y, z, r]`, d = b − a, |d|²
+/// and the radii's sum.
+pub(super) struct Geom {
+    pub(super) i: usize,
+    pub(super) j: usize,
+    pub(super) a: [f64; 4],
+    pub(super) b: [f64; 4],
+    pub(super) d: [f64; 3],
+    pub(super) d2: f64,
+    pub(super) rs: f64,
+}
+
+impl Geom {
+    #[inline(always)]
+    pub(super) fn of(ctx: &PairCtx, kk: usize) -> Geom {
         let i = ctx.i[kk] as usize;
         let j = ctx.j[kk] as usize;
         let a = ctx.pos_r[i];
         let b = ctx.pos_r[j];
         let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        let rs = a[3] + b[3];
-        if d2 >= (rs + gap) * (rs + gap) || d2 == 0.0 {
+        Geom {
+            i,
+            j,
+            a,
+            b,
+            d,
+            d2,
+            rs: a[3] + b[3],
+        }
+    }
+    /// The contact test: too far apart (beyond the JKR gap) or coincident.
+    #[inline(always)]
+    pub(super) fn apart(&self, gap: f64) -> bool {
+        (self.d2 >= (self.rs + gap) * (self.rs + gap)) | (self.d2 == 0.0)
+    }
+}
+
+/// The scalar pair kernel (the reference; see `lanes.rs` for the vector one, which gives
+/// the same bits).
+fn pair_kernel<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
+    let (start, mut sink, hist, act) = job.parts();
+    let mut worst = (0.0f64, usize::MAX);
+    for (k, (h, ac)) in hist.iter_mut().zip(act.iter_mut()).enumerate() {
+        let kk = start + k;
+        if Geom::of(ctx, kk).apart(ctx.p.gap) {
             // Only a pair active last step can hold history (see `rebuild`): one byte read
             // instead of the whole history for the many listed pairs not in contact.
             if *ac != 0 {
@@ -122,69 +200,106 @@ pub(super) fn pair_kernel<S: Sink>(
             }
             continue;
         }
-        let dist = d2.sqrt();
-        let inv = 1.0 / dist;
-        let n = [d[0] * inv, d[1] * inv, d[2] * inv];
-        let delta = rs - dist;
-        if delta > ctx.overlap_limit * a[3].min(b[3]) && worst.1 == usize::MAX {
-            worst = (delta / a[3].min(b[3]), kk);
-        }
-        let li = a[3] - 0.5 * delta;
-        let lj = b[3] - 0.5 * delta;
-        let wi = ctx.omega[i];
-        let wj = ctx.omega[j];
-        let wsum = [
-            li * wi[0] + lj * wj[0],
-            li * wi[1] + lj * wj[1],
-            li * wi[2] + lj * wj[2],
-        ];
-        let wxn = cross(&wsum, &n);
-        let vi = ctx.vel[i];
-        let vj = ctx.vel[j];
-        let vrel = [
-            vi[0] - vj[0] + wxn[0],
-            vi[1] - vj[1] + wxn[1],
-            vi[2] - vj[2] + wxn[2],
-        ];
-        let kin = Kin {
-            n,
-            delta,
-            vrel,
-            wrel: [wi[0] - wj[0], wi[1] - wj[1], wi[2] - wj[2]],
-            r_eff: ctx.consts[kk][0],
-            m_eff: if ctx.grouped {
-                ctx.consts[kk][1] / ctx.group_count[ctx.group[kk] as usize].max(1) as f64
-            } else {
-                ctx.consts[kk][1]
-            },
-        };
-        let law = &ctx.laws[ctx.material[i] as usize * ctx.p.nmat + ctx.material[j] as usize];
-        let (f, tr) = evaluate(law, ctx.p.rolling, &kin, h, ctx.p.dt);
-        if !(delta > 0.0 || h.bonded) {
-            *ac = 0;
-            continue;
-        }
-        *ac = 1;
-        if ctx.grouped {
-            ctx.group_next[ctx.group[kk] as usize].fetch_add(1, Ordering::Relaxed);
-        }
-        let nxf = cross(&n, &f);
-        let o = PairOut {
-            f,
-            ti: [
-                li * nxf[0] + tr[0],
-                li * nxf[1] + tr[1],
-                li * nxf[2] + tr[2],
-            ],
-            tj: [
-                lj * nxf[0] - tr[0],
-                lj * nxf[1] - tr[1],
-                lj * nxf[2] - tr[2],
-            ],
-        };
-        sink.put(k, i, j, o);
+        pair_one(ctx, k, kk, &mut sink, h, ac, &mut worst);
     }
     worst
+}
+
+/// The contact of listed pair `kk` (`k` within the task) that passed the distance test:
+/// its law, history, activity, group count and output.
+#[inline(always)]
+pub(super) fn pair_one<S: Sink>(
+    ctx: &PairCtx,
+    k: usize,
+    kk: usize,
+    sink: &mut S,
+    h: &mut History,
+    ac: &mut u8,
+    worst: &mut (f64, usize),
+) {
+    let Geom {
+        i,
+        j,
+        a,
+        b,
+        d,
+        d2,
+        rs,
+    } = Geom::of(ctx, kk);
+    let dist = d2.sqrt();
+    let inv = 1.0 / dist;
+    let n = [d[0] * inv, d[1] * inv, d[2] * inv];
+    let delta = rs - dist;
+    if delta > ctx.overlap_limit * a[3].min(b[3]) && worst.1 == usize::MAX {
+        *worst = (delta / a[3].min(b[3]), kk);
+    }
+    let li = a[3] - 0.5 * delta;
+    let lj = b[3] - 0.5 * delta;
+    let wi = ctx.omega[i];
+    let wj = ctx.omega[j];
+    let wsum = [
+        li * wi[0] + lj * wj[0],
+        li * wi[1] + lj * wj[1],
+        li * wi[2] + lj * wj[2],
+    ];
+    let wxn = cross(&wsum, &n);
+    let vi = ctx.vel[i];
+    let vj = ctx.vel[j];
+    let vrel = [
+        vi[0] - vj[0] + wxn[0],
+        vi[1] - vj[1] + wxn[1],
+        vi[2] - vj[2] + wxn[2],
+    ];
+    let kin = Kin {
+        n,
+        delta,
+        vrel,
+        wrel: [wi[0] - wj[0], wi[1] - wj[1], wi[2] - wj[2]],
+        r_eff: ctx.consts[kk][0],
+        m_eff: ctx.m_eff(kk),
+    };
+    let law = &ctx.laws[ctx.material[i] as usize * ctx.p.nmat + ctx.material[j] as usize];
+    let (f, tr) = evaluate(law, ctx.p.rolling, &kin, h, ctx.p.dt);
+    if !(delta > 0.0 || h.bonded) {
+        *ac = 0;
+        return;
+    }
+    *ac = 1;
+    ctx.count_group(kk);
+    let nxf = cross(&n, &f);
+    let o = PairOut {
+        f,
+        ti: [
+            li * nxf[0] + tr[0],
+            li * nxf[1] + tr[1],
+            li * nxf[2] + tr[2],
+        ],
+        tj: [
+            lj * nxf[0] - tr[0],
+            lj * nxf[1] - tr[1],
+            lj * nxf[2] - tr[2],
+        ],
+    };
+    sink.put(k, i, j, o);
+}
+
+impl PairCtx<'_> {
+    /// The pair's effective mass for damping: m* / N, N its body pair's contacts last step.
+    #[inline(always)]
+    pub(super) fn m_eff(&self, kk: usize) -> f64 {
+        if self.grouped {
+            self.consts[kk][1] / self.group_count[self.group[kk] as usize].max(1) as f64
+        } else {
+            self.consts[kk][1]
+        }
+    }
+    /// Counts an active pair in its body pair's contacts of this step.
+    #[inline(always)]
+    pub(super) fn count_group(&self, kk: usize) {
+        if self.grouped {
+            self.group_next[self.group[kk] as usize].fetch_add(1, Ordering::Relaxed);
+        }
+    }
 }
 
 pub(super) struct BodyCtx<'a> {
@@ -254,6 +369,23 @@ fn gather(ctx: &BodyCtx, s: usize, mut fs: [f64; 3], mut ts: [f64; 3]) -> ([f64;
 
 pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
     let mut rep = BodyReport::default();
+    // Writes sphere `s`'s new centre, velocity and spin; notes whether it moved more than
+    // half its skin since the rebuild.
+    macro_rules! place {
+        ($s:expr, $x:expr, $v:expr, $w:expr) => {{
+            let (s, x, v, w): (usize, Vec3, Vec3, Vec3) = ($s, $x, $v, $w);
+            let ls = s - c.s0;
+            let radius = c.pos_r[ls][3];
+            c.pos_r[ls] = [x.x, x.y, x.z, radius];
+            c.vel[ls] = v.into();
+            c.omega[ls] = w.into();
+            let xb = ctx.at_build[s];
+            let d2 = (x.x - xb[0]).powi(2) + (x.y - xb[1]).powi(2) + (x.z - xb[2]).powi(2);
+            let half = 0.5 * ctx.skin[s];
+            // d2 > half² exactly when d2 / half² > 1 in floating point (positive finite).
+            rep.moved |= d2 > half * half;
+        }};
+    }
     let dt = ctx.p.dt;
     let mut wc: Vec<WallContact> = Vec::new();
     let first_body_sphere = c.s0;
@@ -304,7 +436,6 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         body.v += f * body.dt_m;
         body.x += body.v * dt;
         body.l += t * dt;
-        let m = turn(body, dt);
         let sp2 = body.v.norm_squared();
         // NaN and ±∞ propagate through the sum: one test instead of nine.
         let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
@@ -312,27 +443,23 @@ pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
         // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
         let vp = body.v + f * body.half_dt_m;
-        let wp = match body.rot {
-            Rot::Point | Rot::Iso => (body.l + t * (0.5 * dt)) * body.inv_inertia.x,
-            _ => body.w + inv_inertia_world(body, &m, &(t * (0.5 * dt))),
-        };
-        for s in body.first as usize..(body.first + body.count) as usize {
-            let ls = s - first_body_sphere;
-            let (x, v) = if point {
-                (body.x, vp)
-            } else {
-                let r = m * Vec3::from(ctx.offset[s]);
-                (body.x + r, vp + wp.cross(&r))
+        if point {
+            // One sphere at the centre: no rotation matrix (`turn` would return the
+            // identity; reading it back from memory stalled the store forwarding).
+            body.w = body.l * body.inv_inertia.x;
+            let wp = (body.l + t * (0.5 * dt)) * body.inv_inertia.x;
+            let s = body.first as usize;
+            place!(s, body.x, vp, wp);
+        } else {
+            let m = turn(body, dt);
+            let wp = match body.rot {
+                Rot::Point | Rot::Iso => (body.l + t * (0.5 * dt)) * body.inv_inertia.x,
+                _ => body.w + inv_inertia_world(body, &m, &(t * (0.5 * dt))),
             };
-            let radius = c.pos_r[ls][3];
-            c.pos_r[ls] = [x.x, x.y, x.z, radius];
-            c.vel[ls] = v.into();
-            c.omega[ls] = wp.into();
-            let xb = ctx.at_build[s];
-            let d2 = (x.x - xb[0]).powi(2) + (x.y - xb[1]).powi(2) + (x.z - xb[2]).powi(2);
-            let half = 0.5 * ctx.skin[s];
-            // d2 > half² exactly when d2 / half² > 1 in floating point (positive finite).
-            rep.moved |= d2 > half * half;
+            for s in body.first as usize..(body.first + body.count) as usize {
+                let r = m * Vec3::from(ctx.offset[s]);
+                place!(s, body.x + r, vp + wp.cross(&r), wp);
+            }
         }
         if !ok && rep.bad.is_none() {
             rep.bad = Some((

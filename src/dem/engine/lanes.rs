@@ -1,0 +1,406 @@
+//! The vector pair kernel: the touching pairs of each run of listed pairs are gathered
+//! (without a branch) into a list, then their contact law is evaluated four at a time in
+//! struct-of-arrays lanes.
+//!
+//! Same bits as the scalar kernel (`kernels::pair_kernel` + `contact::evaluate`), on any
+//! x86-64 and any thread count: every lane does the scalar law's IEEE operations in the
+//! same order (+, −, ×, ÷ and √ are correctly rounded in SSE2 and AVX alike, and no
+//! multiply–add is fused: Rust never contracts, and FMA is not enabled), and each branch of
+//! the scalar law becomes a selection between both of its outcomes, computed in full. Pairs
+//! the lanes do not cover — JKR laws, a pair at zero or negative overlap, the last few of a
+//! run — go through the scalar `pair_one`. The forces reach the sink in pair order, as in
+//! the scalar kernel. The lane code is plain Rust on `[f64; 4]`, compiled twice: with AVX
+//! enabled (f64×4, chosen at run time when the CPU has it) and at the x86-64 baseline
+//! (SSE2, f64×2 halves); `tests/dem_kernels.rs` compares it with the scalar kernel.
+
+use super::kernels::{pair_one, Geom, Job, PairCtx, PairOut, Sink};
+use crate::dem::contact::{History, PairLaw};
+use crate::dem::scene::Rolling;
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// Which pair kernel a simulation runs (execution only: they give the same bits).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// One pair at a time (the reference; the only one off x86-64).
+    Scalar,
+    /// Lanes compiled at the x86-64 baseline (SSE2).
+    Sse2,
+    /// Lanes compiled with AVX (f64×4), where the CPU has it.
+    Avx,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs.
+    pub fn best() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx") {
+                return Kernel::Avx;
+            }
+            Kernel::Sse2
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            Kernel::Scalar
+        }
+    }
+}
+
+/// Listed pairs per run of the contact test.
+const RUN: usize = 256;
+const W: usize = 4;
+
+#[derive(Clone, Copy, Debug, Default)]
+struct F4([f64; W]);
+
+macro_rules! lane_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl $tr for F4 {
+            type Output = F4;
+            #[inline(always)]
+            fn $f(self, o: F4) -> F4 {
+                let mut r = [0.0; W];
+                for l in 0..W {
+                    r[l] = self.0[l] $op o.0[l];
+                }
+                F4(r)
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+impl Neg for F4 {
+    type Output = F4;
+    #[inline(always)]
+    fn neg(self) -> F4 {
+        F4(self.0.map(|x| -x))
+    }
+}
+
+impl F4 {
+    #[inline(always)]
+    fn splat(x: f64) -> F4 {
+        F4([x; W])
+    }
+    #[inline(always)]
+    fn sqrt(self) -> F4 {
+        F4(self.0.map(f64::sqrt))
+    }
+    /// Lanes where self > o.
+    #[inline(always)]
+    fn gt(self, o: F4) -> [bool; W] {
+        std::array::from_fn(|l| self.0[l] > o.0[l])
+    }
+    /// `max(self, 0)` for lanes that are never −0 or NaN where it matters (the scalar law's
+    /// `x.max(0.0)`: equal for every other x).
+    #[inline(always)]
+    fn pos(self) -> F4 {
+        F4(self.0.map(|x| if x > 0.0 { x } else { 0.0 }))
+    }
+}
+
+/// `m ? a : b` per lane.
+#[inline(always)]
+fn sel(m: [bool; W], a: F4, b: F4) -> F4 {
+    let mut r = [0.0; W];
+    for l in 0..W {
+        r[l] = if m[l] { a.0[l] } else { b.0[l] };
+    }
+    F4(r)
+}
+
+type V3 = [F4; 3];
+
+#[inline(always)]
+fn dot(a: &V3, b: &V3) -> F4 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline(always)]
+fn cross(a: &V3, b: &V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// `h − (h·n) n` (the scalar `to_plane`).
+#[inline(always)]
+fn to_plane(h: &V3, n: &V3) -> V3 {
+    let hn = dot(h, n);
+    [h[0] - hn * n[0], h[1] - hn * n[1], h[2] - hn * n[2]]
+}
+
+/// The vector kernel over a task's pairs; the same contract and bits as the scalar one.
+pub(super) fn pair_kernel_lanes<S: Sink>(
+    kernel: Kernel,
+    ctx: &PairCtx,
+    job: Job<S>,
+) -> (f64, usize) {
+    match kernel {
+        // SAFETY: `Kernel::Avx` is only chosen where the CPU reports AVX (`Kernel::best`,
+        // `Simulation::set_kernel`); the one unsafe call of the crate's engine.
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        Kernel::Avx => unsafe { run_avx(ctx, job) },
+        _ => runs(ctx, job),
+    }
+}
+
+/// `runs` compiled with AVX.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[allow(unsafe_code)]
+unsafe fn run_avx<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
+    runs(ctx, job)
+}
+
+#[inline(always)]
+fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
+    let (start, mut sink, hist, act) = job.parts();
+    let sink = &mut sink;
+    let mut worst = (0.0f64, usize::MAX);
+    let gap = ctx.p.gap;
+    let mut touching = [0u32; RUN];
+    let n = hist.len();
+    let mut r0 = 0;
+    while r0 < n {
+        let r1 = (r0 + RUN).min(n);
+        // The contact test of the scalar kernel, its outcome kept as a list index instead
+        // of a branch (the branch mispredicts on about a third of the pairs).
+        let mut m = 0;
+        for k in r0..r1 {
+            let apart = Geom::of(ctx, start + k).apart(gap);
+            touching[m] = k as u32;
+            m += usize::from(!apart);
+            // A pair that was in contact and no longer is: clear its history (rare).
+            if (act[k] != 0) & apart {
+                hist[k] = History::default();
+                act[k] = 0;
+            }
+        }
+        let mut q = 0;
+        while q + W <= m {
+            let mut ks = [0usize; W];
+            for l in 0..W {
+                ks[l] = touching[q + l] as usize;
+            }
+            quad(ctx, start, &ks, sink, hist, act, &mut worst);
+            q += W;
+        }
+        for &k in &touching[q..m] {
+            let k = k as usize;
+            pair_one(
+                ctx,
+                k,
+                start + k,
+                sink,
+                &mut hist[k],
+                &mut act[k],
+                &mut worst,
+            );
+        }
+        r0 = r1;
+    }
+    worst
+}
+
+/// Four touching pairs (task indices `ks`, increasing) through the lanes; a pair the lanes
+/// do not cover goes through `pair_one`, in its place in the order.
+#[inline(always)]
+fn quad<S: Sink>(
+    ctx: &PairCtx,
+    start: usize,
+    ks: &[usize; W],
+    sink: &mut S,
+    hist: &mut [History],
+    act: &mut [u8],
+    worst: &mut (f64, usize),
+) {
+    let z = F4::default();
+    // Gathered straight into lanes (one register each: writing lanes one by one to memory
+    // and reading them back as a vector stalls the store forwarding).
+    let kk: [usize; W] = std::array::from_fn(|l| start + ks[l]);
+    let ii: [usize; W] = std::array::from_fn(|l| ctx.i[kk[l]] as usize);
+    let jj: [usize; W] = std::array::from_fn(|l| ctx.j[kk[l]] as usize);
+    let lw: [&PairLaw; W] = std::array::from_fn(|l| {
+        &ctx.laws[ctx.material[ii[l]] as usize * ctx.p.nmat + ctx.material[jj[l]] as usize]
+    });
+    let hs: [&History; W] = std::array::from_fn(|l| &hist[ks[l]]);
+    macro_rules! lanes {
+        ($e:expr) => {
+            F4([$e(0), $e(1), $e(2), $e(3)])
+        };
+    }
+    let pa: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[ii[l]][c]));
+    let pb: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[jj[l]][c]));
+    let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
+    let (ra, rb) = (pa[3], pb[3]);
+    let wi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.omega[ii[l]][c]));
+    let wj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.omega[jj[l]][c]));
+    let vi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[ii[l]][c]));
+    let vj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[jj[l]][c]));
+    let xi: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].xi[c]));
+    let roll: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].roll[c]));
+    let r_eff = lanes!(|l: usize| ctx.consts[kk[l]][0]);
+    let m_eff = lanes!(|l: usize| ctx.m_eff(kk[l]));
+    let e_star = lanes!(|l: usize| lw[l].e_star);
+    let g_star = lanes!(|l: usize| lw[l].g_star);
+    let damp = lanes!(|l: usize| lw[l].damp);
+    let mu = lanes!(|l: usize| lw[l].mu);
+    let mu_r = lanes!(|l: usize| lw[l].mu_r);
+    let t_over_n = lanes!(|l: usize| lw[l].t_over_n);
+    let scalar: [bool; W] = std::array::from_fn(|l| lw[l].gamma > 0.0);
+    let dt = F4::splat(ctx.p.dt);
+    // Kinematics (`pair_one`).
+    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let rs = ra + rb;
+    let dist = d2.sqrt();
+    let inv = F4::splat(1.0) / dist;
+    let n = [d[0] * inv, d[1] * inv, d[2] * inv];
+    let delta = rs - dist;
+    let half = F4::splat(0.5);
+    let li = ra - half * delta;
+    let lj = rb - half * delta;
+    let wsum = [
+        li * wi[0] + lj * wj[0],
+        li * wi[1] + lj * wj[1],
+        li * wi[2] + lj * wj[2],
+    ];
+    let wxn = cross(&wsum, &n);
+    let vrel = [
+        vi[0] - vj[0] + wxn[0],
+        vi[1] - vj[1] + wxn[1],
+        vi[2] - vj[2] + wxn[2],
+    ];
+    let wrel = [wi[0] - wj[0], wi[1] - wj[1], wi[2] - wj[2]];
+    // The law (`contact::evaluate`, no cohesion, positive overlap).
+    let a = (r_eff * delta).sqrt();
+    let f_el = F4::splat(4.0 / 3.0) * e_star * a * delta;
+    let vn = dot(&vrel, &n);
+    let sn = F4::splat(2.0) * e_star * a;
+    let gn = damp * (sn * m_eff).sqrt();
+    let fn_tot = f_el + gn * vn;
+    let vt = [
+        vrel[0] - vn * n[0],
+        vrel[1] - vn * n[1],
+        vrel[2] - vn * n[2],
+    ];
+    let xp = to_plane(&xi, &n);
+    let xi = [xp[0] + vt[0] * dt, xp[1] + vt[1] * dt, xp[2] + vt[2] * dt];
+    let st = F4::splat(8.0) * g_star * a;
+    let ft = [-st * xi[0], -st * xi[1], -st * xi[2]];
+    let fc = mu * fn_tot.pos();
+    let fs2 = dot(&ft, &ft);
+    let slide = fs2.gt(fc * fc);
+    let s = fc / fs2.sqrt();
+    let gt = gn * t_over_n;
+    let xi = [
+        sel(slide, xi[0] * s, xi[0]),
+        sel(slide, xi[1] * s, xi[1]),
+        sel(slide, xi[2] * s, xi[2]),
+    ];
+    let ft = [
+        sel(slide, ft[0] * s, ft[0] - gt * vt[0]),
+        sel(slide, ft[1] * s, ft[1] - gt * vt[1]),
+        sel(slide, ft[2] * s, ft[2] - gt * vt[2]),
+    ];
+    let f = [
+        ft[0] - fn_tot * n[0],
+        ft[1] - fn_tot * n[1],
+        ft[2] - fn_tot * n[2],
+    ];
+    let f_rep = f_el.pos();
+    let (tr, roll) = match ctx.p.rolling {
+        Rolling::None => ([z; 3], roll),
+        Rolling::ConstantTorque => {
+            let w2 = dot(&wrel, &wrel);
+            let on = {
+                let (a, b) = (w2.gt(z), mu_r.gt(z));
+                [a[0] & b[0], a[1] & b[1], a[2] & b[2], a[3] & b[3]]
+            };
+            let wn = dot(&wrel, &n);
+            let s = -mu_r * r_eff * f_rep / w2.sqrt();
+            (
+                [
+                    sel(on, s * (wrel[0] - wn * n[0]), z),
+                    sel(on, s * (wrel[1] - wn * n[1]), z),
+                    sel(on, s * (wrel[2] - wn * n[2]), z),
+                ],
+                roll,
+            )
+        }
+        Rolling::Epsd => {
+            let wn = dot(&wrel, &n);
+            let wt = [
+                wrel[0] - wn * n[0],
+                wrel[1] - wn * n[1],
+                wrel[2] - wn * n[2],
+            ];
+            let m = to_plane(&roll, &n);
+            let kn = F4::splat(4.0 / 3.0) * e_star * a;
+            let kr = F4::splat(2.25) * kn * mu_r * mu_r * r_eff * r_eff;
+            let m = [
+                m[0] - kr * wt[0] * dt,
+                m[1] - kr * wt[1] * dt,
+                m[2] - kr * wt[2] * dt,
+            ];
+            let lim = mu_r * r_eff * f_rep;
+            let m2 = dot(&m, &m);
+            let cut = m2.gt(lim * lim);
+            let s = lim / m2.sqrt();
+            let m = [
+                sel(cut, m[0] * s, m[0]),
+                sel(cut, m[1] * s, m[1]),
+                sel(cut, m[2] * s, m[2]),
+            ];
+            (m, m)
+        }
+    };
+    let nxf = cross(&n, &f);
+    let ti = [
+        li * nxf[0] + tr[0],
+        li * nxf[1] + tr[1],
+        li * nxf[2] + tr[2],
+    ];
+    let tj = [
+        lj * nxf[0] - tr[0],
+        lj * nxf[1] - tr[1],
+        lj * nxf[2] - tr[2],
+    ];
+    let limit = F4::splat(ctx.overlap_limit);
+    for l in 0..W {
+        let k = ks[l];
+        let kk = kk[l];
+        // Not for the lanes: the scalar law's other branches (cohesion; no overlap, or a
+        // NaN one, which the scalar law turns inactive).
+        let covered = !scalar[l] && delta.0[l] > 0.0;
+        if !covered {
+            pair_one(ctx, k, kk, sink, &mut hist[k], &mut act[k], worst);
+            continue;
+        }
+        let rmin = ra.0[l].min(rb.0[l]);
+        if delta.0[l] > limit.0[l] * rmin && worst.1 == usize::MAX {
+            *worst = (delta.0[l] / rmin, kk);
+        }
+        let h = &mut hist[k];
+        h.xi = [xi[0].0[l], xi[1].0[l], xi[2].0[l]];
+        h.roll = [roll[0].0[l], roll[1].0[l], roll[2].0[l]];
+        act[k] = 1;
+        ctx.count_group(kk);
+        let o = PairOut {
+            f: [f[0].0[l], f[1].0[l], f[2].0[l]],
+            ti: [ti[0].0[l], ti[1].0[l], ti[2].0[l]],
+            tj: [tj[0].0[l], tj[1].0[l], tj[2].0[l]],
+        };
+        sink.put(k, ii[l], jj[l], o);
+    }
+}
