@@ -102,7 +102,18 @@ fn input_carries_the_specs_model_in_si() {
         "{ins}"
     );
     // Settling: the built-in criterion, RMS speed 5 mm/s → ½ v² = 1.25e-5 J/kg.
-    assert!(s.contains("ke/(mass(all)+1e-300)) < 1.25e-5"), "{s}");
+    // Where the built-in engine watches: the column over the plate (22 mm, from z = 0).
+    assert!(
+        s.contains("$(ke(all,settle)/(mass(all,settle)+1e-300)) < 1.25e-5"),
+        "{s}"
+    );
+    assert_eq!(
+        numbers(
+            line(s, "region settle cylinder z"),
+            "region settle cylinder z"
+        ),
+        [0.0, 0.0, 0.022, 0.0, 1000.0]
+    );
     assert!(line(s, "write_dump").contains("radius mass"));
 }
 
@@ -197,6 +208,107 @@ fn builtin_and_liggghts_runs_never_share_a_store_entry() {
     assert_ne!(store::run_hash(&a, &ra, ""), store::run_hash(&b, &rb, ""));
 }
 
+fn pedestal_text() -> String {
+    std::fs::read_to_string(root().join("examples/pedestal.calib")).expect("example")
+}
+
+/// The numbers of a script line after `prefix`.
+fn numbers(l: &str, prefix: &str) -> Vec<f64> {
+    l[prefix.len()..]
+        .split_whitespace()
+        .filter_map(|x| x.parse().ok())
+        .collect()
+}
+
+#[test]
+fn a_rough_layer_becomes_frozen_atoms_at_the_builtin_spheres() {
+    let spec = checked(&pedestal_text(), &on_liggghts(1));
+    let req = run::request(&spec, "heap", &[("mur".into(), 0.2)], &[], 3, "full").expect("request");
+    let inp =
+        liggghts::input(&spec, &req, &Default::default(), &cfg(&spec, "heap")).expect("input");
+    let s = &inp.script;
+    // The built-in engine's layer (200 spheres of 1 mm: 50 % of a 20 mm-radius disc), in
+    // the world frame: the pedestal stands at z = 20 mm.
+    let body = &spec.tests["heap"].bodies["pedestal"];
+    let layer = builtin::rough_spheres("pedestal", body, &req)
+        .expect("layer")
+        .expect("rough");
+    assert_eq!(layer.len(), 200);
+    let scene = builtin::scene(&spec, &req, &Default::default()).expect("scene");
+    let at = scene.walls[0].position;
+    // Types: 1-3 the bead's size classes (glass), 4 the walls (steel), 5 the frozen atoms
+    // (steel: the pedestal's material, so glass ~ steel contact coefficients).
+    let atoms: Vec<&str> = s
+        .lines()
+        .filter(|l| l.starts_with("create_atoms"))
+        .collect();
+    assert_eq!(atoms.len(), layer.len());
+    for (l, sp) in atoms.iter().zip(&layer) {
+        let v = numbers(l, "create_atoms 5 single");
+        // Printed in the shortest form that reads back as the same double.
+        assert_eq!(v, [sp[0] + at[0], sp[1] + at[1], sp[2] + at[2]], "{l}");
+    }
+    assert_eq!(
+        line(s, "set group rough_pedestal"),
+        "set group rough_pedestal diameter 0.002 density 7850"
+    );
+    assert!(line(s, "fix m1").ends_with("peratomtype 5000000 5000000 5000000 2e11 2e11"));
+    assert!(line(s, "fix m4").ends_with("peratomtypepair 5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0.5 0 0 0.5 0.5 0.5 0 0"));
+    // Frozen: never integrated, the pair style's effective mass the bead's own (fix freeze,
+    // after gravity), and out of the walls, the insertion's group and the dumps.
+    let pos = |p: &str| s.find(p).unwrap_or_else(|| panic!("no `{p}` in\n{s}"));
+    assert!(pos("fix gravi") < pos("fix freeze frozen freeze"));
+    assert_eq!(line(s, "group frozen"), "group frozen type 5");
+    assert_eq!(line(s, "group moving"), "group moving type <> 1 3");
+    assert_eq!(line(s, "fix integr"), "fix integr moving nve/sphere");
+    assert!(line(s, "fix walls").starts_with("fix walls moving wall/gran"));
+    assert!(line(s, "fix wall_table").starts_with("fix wall_table moving wall/gran"));
+    assert!(line(s, "fix ins1").starts_with("fix ins1 moving insert/rate/region"));
+    assert!(line(s, "write_dump").starts_with("write_dump moving custom"));
+    // The sink (10 mm) removes beads, never frozen atoms, every millisecond; settling is
+    // judged where the responses measure, the column over the pedestal (radius 20 mm, from
+    // its base at 20 mm), as on the built-in engine.
+    assert_eq!(
+        line(s, "region sink"),
+        "region sink block INF INF INF INF INF 0.01 units box"
+    );
+    assert!(line(s, "if \"$(count(moving,sink)) > 0\"")
+        .contains("\"group gone subtract sunk frozen\" \"delete_atoms group gone compress no\""));
+    assert_eq!(
+        numbers(
+            line(s, "region settle cylinder z"),
+            "region settle cylinder z"
+        ),
+        [0.0, 0.0, 0.02, 0.02, 1000.02]
+    );
+    assert!(s.contains("$(ke(moving,settle)/(mass(moving,settle)+1e-300)) < 1.25e-5"));
+    assert!(inp.sink);
+}
+
+#[test]
+fn converged_is_refused_with_a_diagnostic_not_approximated() {
+    let text = pedestal_text().replace(
+        "end settled(max 3 s)",
+        "end converged(angle, within 0.2 deg, over 0.5 s, max 3 s)",
+    );
+    let (spec, d) = check_with(&text, &MemoryFiles::default(), &on_liggghts(1));
+    assert!(spec.is_none());
+    let e = d
+        .iter()
+        .find(|d| d.code == Code::LiggghtsUnsupported)
+        .expect("E0902");
+    assert!(e.message.contains("converged"), "{e:?}");
+    // A spec built around the checker still gets no input.
+    let spec = checked(&text, &Default::default());
+    let req = run::request(&spec, "heap", &[], &[], 1, "full").expect("request");
+    let l = Liggghts {
+        processes: 1,
+        executable: None,
+        cohesion: None,
+    };
+    assert!(liggghts::input(&spec, &req, &Default::default(), &l).is_err());
+}
+
 /// `liggghts` on the PATH?
 fn liggghts_installed() -> bool {
     std::env::var_os("PATH")
@@ -285,4 +397,62 @@ fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
         "mean repose angles differ by {:.2} deg (builtin {mb:.2}, LIGGGHTS {ml:.2})",
         (mb - ml).abs()
     );
+}
+
+/// A small rough pedestal (a 16 mm disc of frozen 1 mm spheres) with a sink, run on
+/// LIGGGHTS (about 2 s): the frozen atoms stay out of the particles read back, the sink
+/// took what fell off (and only that), and the count adds up.
+#[test]
+fn a_rough_pedestal_with_a_sink_runs_on_liggghts() {
+    if !liggghts_installed() {
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED a_rough_pedestal_with_a_sink_runs_on_liggghts: `liggghts` is not on the PATH"
+        );
+        return;
+    }
+    let text = pedestal_text()
+        .replace("diameter 40 mm, height 1 mm", "diameter 16 mm, height 1 mm")
+        .replace(
+            "region cylinder(at (0, 0, 40) mm, diameter 16 mm, height 10 mm)",
+            "region cylinder(at (0, 0, 30) mm, diameter 10 mm, height 6 mm)",
+        )
+        .replace(
+            "bead(mass 16 g, rate 40 g/s)",
+            "bead(mass 1 g, rate 10 g/s)",
+        )
+        .replace("settled(max 3 s)", "settled(max 0.4 s)");
+    let spec = checked(&text, &on_liggghts(1));
+    let req = run::request(&spec, "heap", &[("mur".into(), 0.2)], &[], 1, "full").expect("request");
+    let out =
+        liggghts::run(&spec, &req, &Default::default(), &cfg(&spec, "heap")).expect("LIGGGHTS run");
+    let inp =
+        liggghts::input(&spec, &req, &Default::default(), &cfg(&spec, "heap")).expect("input");
+    // 1 g of the three sizes: 99 beads inserted; some roll off the 16 mm disc and fall.
+    assert_eq!(inp.expected_particles, 99);
+    assert!(out.removed > 0, "the sink removed nothing");
+    assert_eq!(out.particles + out.removed, 99, "{} kept", out.particles);
+    let snap = &out.final_snapshot;
+    assert_eq!(snap.bodies.len(), out.particles);
+    // Only beads (kinds 0-2, the size classes), none below the sink.
+    assert!(
+        snap.bodies.iter().all(|b| b.kind < 3),
+        "a frozen atom was read back"
+    );
+    assert!(snap.bodies.iter().all(|b| b.position[2] >= 0.01));
+    // The pile stands on the pedestal's floor at 20 mm (a 1 mm cup, `capped bottom`), in
+    // whose plane the frozen spheres are centred: nothing sank through it (0.1 mm: far
+    // more than a Hertz overlap under a small pile, far less than a bead).
+    let lowest = snap
+        .spheres
+        .iter()
+        .filter(|s| s.centre[0].hypot(s.centre[1]) < 0.006)
+        .map(|s| s.centre[2] - s.radius)
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        lowest > 0.0199,
+        "a bead reaches {lowest} m, below the floor"
+    );
+    assert!(out.responses.contains_key("height"), "{:?}", out.failed);
 }

@@ -107,7 +107,32 @@ impl Checker<'_> {
                     );
                 }
             }
-            // Moving and rough bodies.
+            // `end converged(...)`: the response is calib's, measured during the run.
+            if test.run.converge.is_some() {
+                let span = t
+                    .items
+                    .iter()
+                    .find_map(|i| match i {
+                        TestItem::Run { block, .. } => block.get("end").map(|p| p.value.span),
+                        _ => None,
+                    })
+                    .unwrap_or(chosen);
+                self.err(
+                    Diagnostic::new(
+                        Code::LiggghtsUnsupported,
+                        span,
+                        "`end converged(...)` cannot run on LIGGGHTS",
+                    )
+                    .label("the response is measured by calib, during the run")
+                    .also(chosen, chosen_label.clone())
+                    .help(
+                        "LIGGGHTS cannot compute calib's responses while it runs: end the run \
+                         with `settled(...)` (translated) or a time, or run this test on the \
+                         built-in engine",
+                    ),
+                );
+            }
+            // Moving bodies.
             for it in &t.items {
                 let TestItem::Body { name, .. } = it else {
                     continue;
@@ -115,32 +140,19 @@ impl Checker<'_> {
                 let Some(b) = test.bodies.get(&name.name) else {
                     continue;
                 };
-                let unsupported = [
-                    (
-                        !b.motion.is_empty(),
-                        "moving",
-                        "has a motion",
-                        "calib does not translate motions to LIGGGHTS' `fix move/mesh` yet: \
-                         run this test on the built-in engine",
-                    ),
-                    (
-                        b.rough.is_some(),
-                        "rough",
-                        "has fixed spheres",
-                        "calib does not translate fixed spheres to LIGGGHTS' frozen atoms \
-                         (`fix freeze`) yet: run this test on the built-in engine",
-                    ),
-                ];
-                for (_, what, label, help) in unsupported.into_iter().filter(|u| u.0) {
+                if !b.motion.is_empty() {
                     self.err(
                         Diagnostic::new(
                             Code::LiggghtsUnsupported,
                             name.span,
-                            format!("{what} body `{}` cannot run on LIGGGHTS yet", name.name),
+                            format!("moving body `{}` cannot run on LIGGGHTS yet", name.name),
                         )
-                        .label(label)
+                        .label("has a motion")
                         .also(chosen, chosen_label.clone())
-                        .help(help),
+                        .help(
+                            "calib does not translate motions to LIGGGHTS' `fix move/mesh` \
+                             yet: run this test on the built-in engine",
+                        ),
                     );
                 }
             }

@@ -317,7 +317,8 @@ impl<'a> Checker<'a> {
                 file,
                 &materials,
                 &particles,
-                fidelities.get(&study.fidelity),
+                (&study.fidelity, &fidelities),
+                &parameters,
                 &tests,
             );
         }

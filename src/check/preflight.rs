@@ -25,6 +25,14 @@ pub const ARCHING_DIAMETERS: f64 = 5.0;
 /// Beverloo's discharge law W = C ρ_b √g (D − k d)^{5/2} (Beverloo et al. 1961).
 pub const BEVERLOO_C: f64 = 0.58;
 pub const BEVERLOO_K: f64 = 1.5;
+/// The largest safe time step as a fraction of the Rayleigh time step of the smallest
+/// particle: above it the engine blames the time step when a run goes unstable (EDEM and
+/// LIGGGHTS recommend 20 %; contacts last about 30 Rayleigh-fraction steps at 20 %).
+pub const SAFE_RAYLEIGH_FRACTION: f64 = 0.3;
+/// A container narrower than this many grain diameters packs measurably looser than the
+/// bulk (the wall's loose layer; de Klerk 2003, packed-bed voidage at small column to
+/// particle diameter ratios).
+pub const BULK_WIDTH_DIAMETERS: f64 = 10.0;
 
 /// What a feed pours, for the estimates: its solid volume (m³), its mass (kg) and its
 /// particles' sphere diameters (m) with their number weights.
@@ -45,15 +53,18 @@ impl Pour {
 }
 
 impl Checker<'_> {
-    /// The pre-flight warnings of every test (W0507, W0508).
+    /// The pre-flight warnings of every test (W0507-W0510): at the study's fidelity, and
+    /// (W0510) what a coarse-grained fidelity would break that the study's does not.
     pub(super) fn preflight(
         &mut self,
         file: &ast::File,
         materials: &IndexMap<String, Material>,
         particles: &IndexMap<String, ParticleType>,
-        fidelity: Option<&Fidelity>,
+        (study_fidelity, fidelities): (&str, &IndexMap<String, Fidelity>),
+        parameters: &IndexMap<String, Parameter>,
         tests: &IndexMap<String, Test>,
     ) {
+        let fidelity = fidelities.get(study_fidelity);
         let (saved_c, saved_z) = (
             std::mem::take(&mut self.conditions),
             std::mem::take(&mut self.zips),
@@ -82,14 +93,65 @@ impl Checker<'_> {
                 fidelity,
                 test,
             };
-            self.pile_estimate(&ctx, &envs, &spans);
-            self.outlet_estimate(&ctx, &envs, &spans);
+            let mut found = Vec::new();
+            self.pile_estimate(&ctx, &envs, &spans, &mut found);
+            self.outlet_estimate(&ctx, &envs, &spans, &mut found);
+            let shown: Vec<Span> = found.iter().map(Diagnostic::span).collect();
+            for d in found {
+                self.err(d);
+            }
+            let timestep = t.items.iter().find_map(|i| match i {
+                TestItem::Run { block, .. } => block.get("timestep").map(|p| p.value.span),
+                _ => None,
+            });
+            self.timestep_estimate(&ctx, &envs, parameters, timestep.unwrap_or(t.name.span));
+            // Coarser fidelities: what their parcels break that the study's particles do not.
+            for (fname, f) in fidelities {
+                let largest = f
+                    .coarse_grain_of
+                    .values()
+                    .fold(f.coarse_grain, |a, b| a.max(*b));
+                if fname == study_fidelity || largest <= 1.0 {
+                    continue;
+                }
+                let coarse = Ctx {
+                    fidelity: Some(f),
+                    ..ctx
+                };
+                let mut more = Vec::new();
+                self.pile_estimate(&coarse, &envs, &spans, &mut more);
+                self.outlet_estimate(&coarse, &envs, &spans, &mut more);
+                self.bulk_estimate(&coarse, &envs, &spans, &mut more);
+                for mut d in more {
+                    if shown.contains(&d.span()) {
+                        continue;
+                    }
+                    d.code = Code::CoarseGrainTooCoarse;
+                    if !matches!(d.help.as_deref(), Some(h) if h.contains("coarse-grain")) {
+                        d.help = d.help.map(|h| {
+                            format!("{h}; or coarse-grain this particle less at `{fname}`")
+                        });
+                    }
+                    d.message = format!(
+                        "at fidelity `{fname}` (coarse_grain {}): {}",
+                        super::trim_number(largest),
+                        d.message
+                    );
+                    self.err(d);
+                }
+            }
         }
         self.conditions = saved_c;
         self.zips = saved_z;
     }
 
-    fn pile_estimate(&mut self, ctx: &Ctx, envs: &[Env], spans: &IndexMap<&str, Span>) {
+    fn pile_estimate(
+        &mut self,
+        ctx: &Ctx,
+        envs: &[Env],
+        spans: &IndexMap<&str, Span>,
+        out: &mut Vec<Diagnostic>,
+    ) {
         let tan = PLAUSIBLE_ANGLE_DEG.to_radians().tan();
         for (rname, r) in &ctx.test.responses {
             let Response::ReposeAngle { on } = r else {
@@ -139,7 +201,7 @@ impl Checker<'_> {
                         hn * 1e3
                     )
                 };
-                self.err(
+                out.push(
                     Diagnostic::new(
                         Code::PileTooSmall,
                         rspan,
@@ -166,7 +228,13 @@ impl Checker<'_> {
         }
     }
 
-    fn outlet_estimate(&mut self, ctx: &Ctx, envs: &[Env], spans: &IndexMap<&str, Span>) {
+    fn outlet_estimate(
+        &mut self,
+        ctx: &Ctx,
+        envs: &[Env],
+        spans: &IndexMap<&str, Span>,
+        out: &mut Vec<Diagnostic>,
+    ) {
         for (bname, body) in &ctx.test.bodies {
             let BodyShape::Cone { bottom, .. } = &body.shape else {
                 continue;
@@ -237,7 +305,7 @@ impl Checker<'_> {
                 } else {
                     continue;
                 };
-                self.err(
+                out.push(
                     Diagnostic::new(Code::OutletTooNarrow, bspan, message)
                         .label(label)
                         .help("widen the outlet (`bottom`), pour smaller grains, or give the run more time (`max`)"),
@@ -248,6 +316,173 @@ impl Checker<'_> {
     }
 }
 
+impl Checker<'_> {
+    /// W0509: an absolute time step above [`SAFE_RAYLEIGH_FRACTION`] of the Rayleigh time
+    /// step of the smallest particle fed (the smallest class of a distribution, at the
+    /// stiffest and lightest values of its material's parameters), or a Rayleigh fraction
+    /// above it.
+    fn timestep_estimate(
+        &mut self,
+        ctx: &Ctx,
+        envs: &[Env],
+        parameters: &IndexMap<String, Parameter>,
+        span: Span,
+    ) {
+        let dt = match ctx.test.run.timestep {
+            Timestep::Rayleigh(f) if f > SAFE_RAYLEIGH_FRACTION => {
+                self.err(
+                    Diagnostic::new(
+                        Code::TimestepAboveRayleigh,
+                        span,
+                        format!(
+                            "the time step is {:.0} % of the Rayleigh time step of the smallest \
+                             particle, above the safe {:.0} %",
+                            f * 100.0,
+                            SAFE_RAYLEIGH_FRACTION * 100.0
+                        ),
+                    )
+                    .label("contacts this short are not resolved: energy grows, runs blow up")
+                    .help("write `timestep 20 %`"),
+                );
+                return;
+            }
+            Timestep::Rayleigh(_) => return,
+            Timestep::Absolute(dt) => dt,
+        };
+        // The smallest Rayleigh step over the feeds, the conditions and both ends of every
+        // parameter's range.
+        let mut worst: Option<(f64, f64, &str)> = None;
+        for env in envs {
+            for end in [0, 1] {
+                let param = |n: &str| {
+                    parameters
+                        .get(n)
+                        .map(|p| p.fixed.unwrap_or(if end == 0 { p.low } else { p.high }))
+                };
+                let at = |v: &Val| v.eval(&param, &|c| env.get(c).copied());
+                for f in ctx.test.factories.values() {
+                    for feed in &f.feeds {
+                        let Some(ty) = ctx.particles.get(&feed.particle) else {
+                            continue;
+                        };
+                        let Some(m) = ctx.materials.get(&ty.material) else {
+                            continue;
+                        };
+                        let r = match &ty.shape {
+                            Shape::Sphere { radius } => *radius,
+                            Shape::Cylinder { diameter, .. } => diameter / 2.0,
+                            Shape::Clump { spheres } => {
+                                spheres.iter().map(|s| s.1).fold(f64::INFINITY, f64::min)
+                            }
+                        };
+                        let smallest = ty.sizes.iter().map(|c| c.scale).fold(1.0, f64::min);
+                        let k = ctx
+                            .fidelity
+                            .map_or(1.0, |f| f.coarse_grain_for(&feed.particle));
+                        let (Some(scale), Some(rho), Some(nu)) =
+                            (at(&feed.scale), at(&m.density), at(&m.poisson))
+                        else {
+                            continue;
+                        };
+                        let g = match &m.youngs_modulus {
+                            Some(e) => at(e).map(|e| e / (2.0 * (1.0 + nu))),
+                            None => at(&m.shear_modulus),
+                        };
+                        let Some(g) = g else { continue };
+                        let r = r * smallest * scale * k;
+                        let tr = PI * r * (rho / g).sqrt() / (0.1631 * nu + 0.8766);
+                        if tr.is_finite() && worst.is_none_or(|w| tr < w.0) {
+                            worst = Some((tr, r, &feed.particle));
+                        }
+                    }
+                }
+            }
+        }
+        let Some((tr, r, particle)) = worst else {
+            return;
+        };
+        if dt <= SAFE_RAYLEIGH_FRACTION * tr {
+            return;
+        }
+        self.err(
+            Diagnostic::new(
+                Code::TimestepAboveRayleigh,
+                span,
+                format!(
+                    "the time step {dt:.3e} s is {:.0} % of the Rayleigh time step of the \
+                     smallest particle, above the safe {:.0} %",
+                    100.0 * dt / tr,
+                    SAFE_RAYLEIGH_FRACTION * 100.0
+                ),
+            )
+            .label(format!(
+                "`{particle}` of radius {:.3} mm: Rayleigh time step {tr:.3e} s (stiffest, \
+                 lightest values of its material)",
+                r * 1e3
+            ))
+            .help(format!(
+                "write `timestep 20 %` (the step then follows the smallest particle), or at \
+                 most {:.3e} s",
+                SAFE_RAYLEIGH_FRACTION * tr
+            )),
+        );
+    }
+
+    /// A bulk density measured in a container only a few parcels wide (W0510 at a
+    /// coarse fidelity): the wall's loose layer then lowers what is measured.
+    fn bulk_estimate(
+        &mut self,
+        ctx: &Ctx,
+        envs: &[Env],
+        spans: &IndexMap<&str, Span>,
+        out: &mut Vec<Diagnostic>,
+    ) {
+        for (rname, r) in &ctx.test.responses {
+            let Response::BulkDensity { body } = r else {
+                continue;
+            };
+            let (Some(b), Some(&rspan)) = (ctx.test.bodies.get(body), spans.get(rname.as_str()))
+            else {
+                continue;
+            };
+            for env in envs {
+                let at = |v: &Val| v.eval(&|_| None, &|c| env.get(c).copied());
+                let (Some(radius), Some(pour)) = (
+                    plate_radius(b, &at),
+                    ctx.pour(ctx.test.factories.values(), &at),
+                ) else {
+                    break;
+                };
+                let d = pour.mean_d();
+                if 2.0 * radius >= BULK_WIDTH_DIAMETERS * d {
+                    continue;
+                }
+                out.push(
+                    Diagnostic::new(
+                        Code::CoarseGrainTooCoarse,
+                        rspan,
+                        format!(
+                            "`{body}` is {:.1} grain diameters wide: its walls loosen the \
+                             packing it measures{}",
+                            2.0 * radius / d,
+                            at_conditions(env)
+                        ),
+                    )
+                    .label(format!(
+                        "{:.1} mm across, grains {:.2} mm; the bulk needs about \
+                         {BULK_WIDTH_DIAMETERS} diameters",
+                        2.0 * radius * 1e3,
+                        d * 1e3
+                    ))
+                    .help("coarse-grain less for this test (`coarse_grain (particle k)`)"),
+                );
+                break;
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy)]
 struct Ctx<'a> {
     materials: &'a IndexMap<String, Material>,
     particles: &'a IndexMap<String, ParticleType>,

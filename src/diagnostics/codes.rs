@@ -53,6 +53,8 @@ codes! {
     UnusedInteraction = "W0506", Warning, "interaction for materials that never meet";
     PileTooSmall = "W0507", Warning, "pile predicted too small to measure";
     OutletTooNarrow = "W0508", Warning, "outlet predicted to block or to empty too slowly";
+    TimestepAboveRayleigh = "W0509", Warning, "time step above a safe fraction of the Rayleigh time step";
+    CoarseGrainTooCoarse = "W0510", Warning, "coarse-graining too coarse for the test";
     PlackettBurman = "E0601", Error, "Plackett-Burman design cannot work";
     BoxBehnken = "E0602", Error, "response-surface design cannot work";
     OptimiseTarget = "E0603", Error, "optimisation target without a measurement";

@@ -5,7 +5,7 @@
 mod lower;
 mod responses;
 
-pub use lower::{identity_scene, scene};
+pub use lower::{end_criteria, identity_scene, rough_spheres, scene};
 pub use responses::{ended_at, repose_settings, responses, Responses};
 
 use super::{RequestError, RunRequest};

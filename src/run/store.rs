@@ -377,9 +377,16 @@ pub fn run_hash(spec: &Spec, req: &RunRequest, extra: &str) -> String {
         Ok(scene) => scene_identity(&scene),
         Err(e) => format!("not lowered: {e}"),
     };
+    // A LIGGGHTS run also depends on the input calib writes for it.
+    let engine = match spec.tests.get(&req.test).map(|t| &t.backend) {
+        Some(crate::check::Backend::Liggghts(_)) => {
+            format!("{ENGINE_VERSION} + {}", super::liggghts::INPUT_VERSION)
+        }
+        _ => ENGINE_VERSION.to_string(),
+    };
     let id = Identity {
         identity: IDENTITY_VERSION,
-        engine: ENGINE_VERSION,
+        engine: &engine,
         test: spec.tests.get(&req.test),
         fidelity: spec.fidelities.get(&req.fidelity),
         request: req.into(),

@@ -257,7 +257,34 @@ fn rough_layer(
     base: Arc<dyn Surface>,
     r: &dyn Fn(&check::Val) -> Result<f64, RequestError>,
 ) -> Result<Arc<dyn Surface>, RunError> {
-    use crate::dem::geometry::{layer, Face, FixedSpheres};
+    let spheres = layer_of(name, shape, rough, r)?;
+    Ok(Arc::new(
+        crate::dem::geometry::FixedSpheres::new(spheres, Some(base))
+            .map_err(|m| RunError::Lower(format!("body `{name}`: {m}")))?,
+    ))
+}
+
+/// The fixed spheres `[x, y, z, r]` of body `name`'s rough layer in the body's frame (as
+/// the built-in engine places them), or `None` for a smooth body: what another engine
+/// needs to build the same layer (the LIGGGHTS backend's frozen atoms).
+pub fn rough_spheres(
+    name: &str,
+    body: &check::Body,
+    req: &RunRequest,
+) -> Result<Option<Vec<[f64; 4]>>, RunError> {
+    match &body.rough {
+        None => Ok(None),
+        Some(rough) => layer_of(name, &body.shape, rough, &|v| resolve(v, req)).map(Some),
+    }
+}
+
+fn layer_of(
+    name: &str,
+    shape: &BodyShape,
+    rough: &check::Rough,
+    r: &dyn Fn(&check::Val) -> Result<f64, RequestError>,
+) -> Result<Vec<[f64; 4]>, RunError> {
+    use crate::dem::geometry::{layer, Face};
     let top = matches!(rough.face, check::Face::Top);
     let face = match shape {
         BodyShape::Cylinder {
@@ -277,11 +304,8 @@ fn rough_layer(
             )))
         }
     };
-    let fail = |m: String| RunError::Lower(format!("body `{name}`: {m}"));
-    let spheres = layer(face, rough.radius, rough.coverage, rough.seed).map_err(fail)?;
-    Ok(Arc::new(
-        FixedSpheres::new(spheres, Some(base)).map_err(fail)?,
-    ))
+    layer(face, rough.radius, rough.coverage, rough.seed)
+        .map_err(|m| RunError::Lower(format!("body `{name}`: {m}")))
 }
 
 /// The template for `particle` scaled by `k`, added on first use.
@@ -482,10 +506,7 @@ fn factory_region(
 
 /// The end criteria of a run of `test`: settling where the responses measure (or where
 /// `settled(on ...)` says), convergence of a response, the sink.
-pub(super) fn end_criteria<'a>(
-    test: &'a check::Test,
-    req: &'a RunRequest,
-) -> Result<End<'a>, RunError> {
+pub fn end_criteria<'a>(test: &'a check::Test, req: &'a RunRequest) -> Result<End<'a>, RunError> {
     let r = |v: &check::Val| resolve(v, req);
     let column = |body: &str| body_region(test, body, req).map(|(g, _)| unbounded_above(g));
     let settle = match &test.run.settle {

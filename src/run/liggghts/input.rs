@@ -22,7 +22,12 @@ pub struct Input {
     pub expected_particles: u64,
     /// When the last feed has delivered its mass at its rate, s.
     pub feeds_end: f64,
+    /// Whether a sink removes particles (the final dump then holds fewer than inserted).
+    pub sink: bool,
 }
+
+/// The line the script prints at its end: the particles the factories inserted.
+pub const INSERTED: &str = "calib inserted";
 
 /// Write the LIGGGHTS input for `req`. Pure: no files are touched.
 pub fn input(
@@ -36,6 +41,23 @@ pub fn input(
         .get(&req.test)
         .ok_or_else(|| RunError::Lower(format!("unknown test `{}`", req.test)))?;
     let scene = builtin::scene(spec, req, meshes)?;
+    let end = builtin::end_criteria(test, req)?;
+    if end.converge.is_some() {
+        return Err(RunError::Lower(
+            "LIGGGHTS: `end converged(...)` is not translated (the response is measured by \
+             calib, not by LIGGGHTS): end the run with `settled(...)` or a time"
+                .into(),
+        ));
+    }
+    // The rough layers' fixed spheres, each in its body's frame.
+    let mut rough: Vec<Option<Vec<[f64; 4]>>> = Vec::new();
+    for (name, body) in &test.bodies {
+        rough.push(builtin::rough_spheres(name, body, req)?);
+    }
+    let frozen = rough.iter().flatten().map(Vec::len).sum::<usize>();
+    // The particles LIGGGHTS integrates: all atoms, or (with frozen atoms) those the
+    // factories insert, which join the insertion fix's group.
+    let dynamic = if frozen > 0 { "moving" } else { "all" };
     // The checker rejects these; a spec built in code may still carry them.
     if scene.contact.jkr && cfg.cohesion.is_none() {
         return Err(RunError::Lower(
@@ -85,6 +107,14 @@ pub fn input(
         };
         wall_type.push(ty);
     }
+    // One more per rough body: its frozen atoms, of the body's material.
+    let mut rough_type: Vec<Option<usize>> = Vec::new();
+    for (w, spheres) in scene.walls.iter().zip(&rough) {
+        rough_type.push(spheres.as_ref().map(|_| {
+            type_material.push(w.material);
+            type_material.len()
+        }));
+    }
     if type_material.is_empty() {
         return Err(RunError::Lower(
             "the test has neither particles nor walls: nothing for LIGGGHTS to run".into(),
@@ -131,6 +161,10 @@ pub fn input(
         lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
     );
     let _ = writeln!(w, "neighbor {} bin\nneigh_modify delay 0", rmin);
+    if frozen > 0 {
+        // Static groups: `moving` is empty now and gains what the factories insert.
+        let _ = writeln!(w, "group moving type <> 1 {}", ntpl.max(1));
+    }
 
     // Materials per atom type, contact coefficients per type pair.
     let mats = &scene.materials;
@@ -148,6 +182,8 @@ pub fn input(
             .map(|t| {
                 let what = if t < ntpl {
                     format!("particle {}", scene.templates[t].name)
+                } else if let Some(k) = rough_type.iter().position(|r| *r == Some(t + 1)) {
+                    format!("fixed spheres of {}", scene.walls[k].name)
                 } else {
                     "walls".to_string()
                 };
@@ -239,14 +275,51 @@ pub fn input(
     // Walls: planes as primitives, everything else as STL meshes in one mesh wall.
     let mut files = Vec::new();
     let mut mesh_ids = Vec::new();
+    let mut frozen_types: Vec<usize> = Vec::new();
     for (k, (wall, (name, body))) in scene.walls.iter().zip(&test.bodies).enumerate() {
         let ty = wall_type[k];
         let p = wall.position;
+        if let (Some(spheres), Some(ty)) = (&rough[k], rough_type[k]) {
+            // The rough layer: frozen atoms of the body's material (their own atom type),
+            // at the built-in engine's sphere centres, never integrated (`fix freeze`).
+            let density = mats[type_material[ty - 1]].density;
+            let _ = writeln!(
+                w,
+                "# body `{name}`: {} fixed spheres as frozen atoms of type {ty}",
+                spheres.len()
+            );
+            for sp in spheres {
+                let _ = writeln!(
+                    w,
+                    "create_atoms {ty} single {} {} {} units box",
+                    num(sp[0] + p[0]),
+                    num(sp[1] + p[1]),
+                    num(sp[2] + p[2])
+                );
+            }
+            let _ = writeln!(w, "group rough_{name} type {ty}");
+            let mut radii: Vec<f64> = spheres.iter().map(|sp| sp[3]).collect();
+            radii.sort_by(f64::total_cmp);
+            radii.dedup();
+            if let [r] = radii[..] {
+                let _ = writeln!(
+                    w,
+                    "set group rough_{name} diameter {} density {}",
+                    num(2.0 * r),
+                    num(density)
+                );
+            } else {
+                return Err(RunError::Lower(format!(
+                    "body `{name}`: fixed spheres of several radii are not translated yet"
+                )));
+            }
+            frozen_types.push(ty);
+        }
         match &body.shape {
             BodyShape::Plane => {
                 let _ = writeln!(
                     w,
-                    "fix wall_{name} all wall/gran {model} primitive type {ty} zplane {}",
+                    "fix wall_{name} {dynamic} wall/gran {model} primitive type {ty} zplane {}",
                     num(p[2])
                 );
             }
@@ -265,9 +338,19 @@ pub fn input(
     if !mesh_ids.is_empty() {
         let _ = writeln!(
             w,
-            "fix walls all wall/gran {model} mesh n_meshes {} meshes {}",
+            "fix walls {dynamic} wall/gran {model} mesh n_meshes {} meshes {}",
             mesh_ids.len(),
             mesh_ids.join(" ")
+        );
+    }
+    if !frozen_types.is_empty() {
+        // After gravity: zeroes what acts on the frozen atoms, and makes the pair style
+        // take a contact's effective mass as the moving particle's own (as on a wall).
+        let types: Vec<String> = frozen_types.iter().map(|t| t.to_string()).collect();
+        let _ = writeln!(
+            w,
+            "group frozen type {}\nvelocity frozen set 0 0 0\nfix freeze frozen freeze",
+            types.join(" ")
         );
     }
 
@@ -281,36 +364,21 @@ pub fn input(
     let mut k = 0usize;
     for (fi, f) in scene.factories.iter().enumerate() {
         let region = format!("factory_{}", fi + 1);
-        match f.region {
-            dem::Region::Box { min, max } => {
-                let _ = writeln!(
-                    w,
-                    "region {region} block {} {} {} {} {} {} units box",
-                    num(min[0]),
-                    num(max[0]),
-                    num(min[1]),
-                    num(max[1]),
-                    num(min[2]),
-                    num(max[2])
-                );
-            }
+        let as_region = match f.region {
+            dem::Region::Box { min, max } => dem::response::Region::Box { min, max },
             dem::Region::Cylinder {
                 centre,
                 radius,
                 z_min,
                 z_max,
-            } => {
-                let _ = writeln!(
-                    w,
-                    "region {region} cylinder z {} {} {} {} {} units box",
-                    num(centre[0]),
-                    num(centre[1]),
-                    num(radius),
-                    num(z_min),
-                    num(z_max)
-                );
-            }
-        }
+            } => dem::response::Region::Cylinder {
+                axis: centre,
+                radius,
+                z_min,
+                z_max,
+            },
+        };
+        let _ = writeln!(w, "region {region} {}", region_args(&as_region));
         for it in &f.items {
             k += 1;
             // (template, number fraction) per class; one class without a distribution.
@@ -380,7 +448,7 @@ pub fn input(
             let v = f.velocity;
             let _ = writeln!(
                 w,
-                "fix ins{k} all insert/rate/region seed {} distributiontemplate pdd{k} \
+                "fix ins{k} {dynamic} insert/rate/region seed {} distributiontemplate pdd{k} \
                  nparticles {n} particlerate {} insert_every {every} overlapcheck yes \
                  all_in yes vel constant {} {} {} region {region}",
                 primes.next(),
@@ -391,7 +459,7 @@ pub fn input(
             );
         }
     }
-    let _ = writeln!(w, "fix integr all nve/sphere");
+    let _ = writeln!(w, "fix integr {dynamic} nve/sphere");
     let _ = writeln!(
         w,
         "thermo_style custom step atoms ke cpu\nthermo {}\nthermo_modify lost warn norm no",
@@ -401,49 +469,106 @@ pub fn input(
         let n = ((e / dt).round() as u64).max(1);
         let _ = writeln!(
             w,
-            "dump frames all custom {n} {FRAMES_DUMP} {COLUMNS}\ndump_modify frames sort id"
+            "dump frames {dynamic} custom {n} {FRAMES_DUMP} {COLUMNS}\ndump_modify frames sort id"
         );
     }
 
-    // Run control: the end time in steps as the built-in engine counts them; settling
-    // checked every millisecond once every particle is in (RMS speed below the threshold
-    // for the whole window).
-    let end = scene.run.end_time;
-    let steps = (end / dt).round() as u64;
-    match scene.run.settle {
-        None => {
-            let _ = writeln!(w, "run {steps}");
+    // Run control: the end time in steps as the built-in engine counts them; the end
+    // criteria (`dem::end::End`) checked every millisecond: the sink first, then settling
+    // once every particle is in (specific kinetic energy of the particles where the
+    // responses measure below the threshold for the whole window).
+    let inserted: Vec<String> = (1..=k).map(|k| format!("f_ins{k}[1]")).collect();
+    let inserted = if inserted.is_empty() {
+        "0".to_string()
+    } else {
+        inserted.join("+")
+    };
+    let _ = writeln!(w, "variable inserted equal {inserted}");
+    let steps = (scene.run.end_time / dt).round() as u64;
+    if end.settle.is_none() && end.sink.is_none() {
+        let _ = writeln!(w, "run {steps}");
+    } else {
+        let chunk = ((1e-3 / dt).round() as u64).max(1);
+        let chunks = steps / chunk;
+        let rest = steps - chunks * chunk;
+        let mut each = String::new();
+        if let Some(sink) = &end.sink {
+            let region = match sink {
+                dem::end::Sink::Below(z) => {
+                    format!("block INF INF INF INF INF {} units box", num(*z))
+                }
+                dem::end::Sink::Region(r) => region_args(r),
+            };
+            let _ = writeln!(w, "region sink {region}");
+            // Only what the engine integrates: frozen atoms stay.
+            let delete = if frozen > 0 {
+                "\"group sunk region sink\" \"group gone subtract sunk frozen\" \
+                 \"delete_atoms group gone compress no\" \"group sunk delete\" \"group gone delete\""
+            } else {
+                "\"delete_atoms region sink compress no\""
+            };
+            // Deleting atoms needs a fresh setup (`run 0`) before the next `pre no` run.
+            let _ = writeln!(
+                each,
+                "if \"$(count({dynamic},sink)) > 0\" then {delete} \"run 0 post no\""
+            );
         }
-        Some(st) => {
-            let chunk = ((1e-3 / dt).round() as u64).max(1);
-            let chunks = steps / chunk;
-            let rest = steps - chunks * chunk;
+        if let Some(st) = &end.settle {
+            // Two responses on one body measure the same column: one region each.
+            let mut regions: Vec<dem::response::Region> = Vec::new();
+            for r in &st.regions {
+                if !regions.contains(r) {
+                    regions.push(*r);
+                }
+            }
+            let within = match &regions[..] {
+                [] => String::new(),
+                [r] => {
+                    let _ = writeln!(w, "region settle {}", region_args(r));
+                    ",settle".to_string()
+                }
+                rs => {
+                    let mut names = Vec::new();
+                    for (i, r) in rs.iter().enumerate() {
+                        let _ = writeln!(w, "region settle_{} {}", i + 1, region_args(r));
+                        names.push(format!("settle_{}", i + 1));
+                    }
+                    let _ = writeln!(w, "region settle union {} {}", names.len(), names.join(" "));
+                    ",settle".to_string()
+                }
+            };
             // The built-in check: calm from time `since` until `since + window`.
             let need = (st.window / (chunk as f64 * dt) - 1e-9).ceil().max(0.0) as u64 + 1;
             let _ = writeln!(
-                w,
-                "# settle: specific kinetic energy below {} J/kg for {} s, checked every {chunk} steps\n\
-                 variable calm equal 0\nvariable settled equal 0\nrun 0 post no\n\
-                 variable i loop {chunks}\nlabel settle\nrun {chunk} pre no post no\n\
-                 if \"$(atoms) >= {expected} && $(ke/(mass(all)+1e-300)) < {}\" then \
+                each,
+                "# settled: specific kinetic energy below {} J/kg for {} s\n\
+                 if \"$(v_inserted) >= {expected} && \
+                 $(ke({dynamic}{within})/(mass({dynamic}{within})+1e-300)) < {}\" then \
                  \"variable calm equal $(v_calm+1)\" else \"variable calm equal 0\"\n\
-                 if \"${{calm}} >= {need}\" then \"variable settled equal 1\" \"jump SELF settled\"\n\
-                 next i\njump SELF settle\nlabel settled",
+                 if \"${{calm}} >= {need}\" then \"variable settled equal 1\" \"jump SELF settled\"",
                 num(st.threshold),
                 num(st.window),
                 num(st.threshold),
             );
-            if rest > 0 {
-                let _ = writeln!(
-                    w,
-                    "if \"${{settled}} == 0\" then \"run {rest} pre no post no\""
-                );
-            }
+        }
+        let _ = writeln!(
+            w,
+            "# end criteria checked every {chunk} steps\n\
+             variable calm equal 0\nvariable settled equal 0\nrun 0 post no\n\
+             variable i loop {chunks}\nlabel settle\nrun {chunk} pre no post no\n\
+             {each}next i\njump SELF settle\nlabel settled"
+        );
+        if rest > 0 {
+            let _ = writeln!(
+                w,
+                "if \"${{settled}} == 0\" then \"run {rest} pre no post no\""
+            );
         }
     }
     let _ = writeln!(
         w,
-        "write_dump all custom {FINAL_DUMP} {COLUMNS} modify sort id\nprint \"calib done at step $(step)\""
+        "write_dump {dynamic} custom {FINAL_DUMP} {COLUMNS} modify sort id\n\
+         print \"{INSERTED} $(v_inserted)\"\nprint \"calib done at step $(step)\""
     );
     Ok(Input {
         script: s,
@@ -451,7 +576,36 @@ pub fn input(
         dt,
         expected_particles: expected,
         feeds_end,
+        sink: end.sink.is_some(),
     })
+}
+
+/// A response region as a LIGGGHTS region's style and arguments (`units box`).
+fn region_args(r: &dem::response::Region) -> String {
+    match *r {
+        dem::response::Region::Box { min, max } => format!(
+            "block {} {} {} {} {} {} units box",
+            num(min[0]),
+            num(max[0]),
+            num(min[1]),
+            num(max[1]),
+            num(min[2]),
+            num(max[2])
+        ),
+        dem::response::Region::Cylinder {
+            axis,
+            radius,
+            z_min,
+            z_max,
+        } => format!(
+            "cylinder z {} {} {} {} {} units box",
+            num(axis[0]),
+            num(axis[1]),
+            num(radius),
+            num(z_min),
+            num(z_max)
+        ),
+    }
 }
 
 /// A number as LIGGGHTS reads it (shortest round-trip form).
@@ -465,12 +619,15 @@ fn num(x: f64) -> String {
     }
 }
 
-/// Seeds for LIGGGHTS' random generators: primes above 10 000, derived from the run seed.
+/// Seeds for LIGGGHTS' random generators: primes above 10 000, derived from the run seed,
+/// each run seed's from its own stretch of 1000 numbers (prime gaps below 10⁹ are under
+/// 300, and a run draws a few dozen primes at most, about 20 numbers apart): different run
+/// seeds never share a sequence, and every seed stays below 2³¹ (LIGGGHTS reads an int).
 struct Primes(u64);
 
 impl Primes {
     fn new(seed: u64) -> Primes {
-        Primes(10_007 + (seed % 1_000_003) * 16)
+        Primes(10_007 + (seed % 1_000_003) * 1000)
     }
     fn next(&mut self) -> u64 {
         let is_prime = |n: u64| n > 1 && (2..).take_while(|d| d * d <= n).all(|d| n % d != 0);
@@ -539,5 +696,16 @@ mod tests {
         let b = p.next();
         assert!(a > 10_000 && b > a);
         assert!((2..a).take_while(|d| d * d <= a).all(|d| a % d != 0));
+    }
+
+    #[test]
+    fn neighbouring_run_seeds_get_different_insertion_seeds() {
+        // Seeds 2 and 3 once started from 10 039 and 10 055, both followed by 10 061.
+        let firsts: Vec<u64> = (0..50).map(|s| Primes::new(s).next()).collect();
+        for (k, a) in firsts.iter().enumerate() {
+            assert!(!firsts[k + 1..].contains(a), "seed {k}: {a}");
+        }
+        let mut p = Primes::new(1_000_002);
+        assert!((0..30).map(|_| p.next()).all(|n| n < 1 << 31));
     }
 }

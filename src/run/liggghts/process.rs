@@ -2,7 +2,7 @@
 //! its errors, and the responses from its dumps.
 
 use super::dump::parse_dump;
-use super::input::input;
+use super::input::{input, INSERTED};
 use super::{FINAL_DUMP, FRAMES_DUMP, INPUT};
 use crate::check::{Liggghts, Spec};
 use crate::plan::RunRequest;
@@ -57,17 +57,6 @@ pub fn run(
     meshes: &Meshes,
     cfg: &Liggghts,
 ) -> Result<RunOutput, RunError> {
-    if let Some(t) = spec.tests.get(&req.test) {
-        let run = &t.run;
-        let regional = run.settle.as_ref().is_some_and(|s| s.on.is_some());
-        if run.converge.is_some() || run.sink.is_some() || regional {
-            return Err(RunError::Lower(
-                "LIGGGHTS: `converged`, `settled(on ...)` and `sink` are not translated yet: \
-                 end the run with `settled(max ...)` or a time"
-                    .into(),
-            ));
-        }
-    }
     let inp = input(spec, req, meshes, cfg)?;
     let dir = work_dir()?;
     let fail =
@@ -114,13 +103,27 @@ pub fn run(
         .map_err(fail)?
         .pop()
         .ok_or_else(|| fail("the final dump holds no frame".into()))?;
-    // A run that outlasts its feeds must hold every particle (LIGGGHTS drops what it
-    // cannot place; the built-in engine defers it): otherwise the two would differ.
-    let tick = 2e-3 + 2.0 * inp.dt;
-    if last.time > inp.feeds_end + tick && (last.bodies.len() as u64) < inp.expected_particles {
+    // What the factories inserted, as the script prints it at its end.
+    let inserted = log
+        .lines()
+        .chain(stdout.lines())
+        .find_map(|l| l.trim().strip_prefix(INSERTED))
+        .and_then(|n| n.trim().parse::<f64>().ok())
+        .map(|n| n.round() as u64)
+        .ok_or_else(|| fail(format!("no `{INSERTED}` line in LIGGGHTS' output")))?;
+    let kept = last.bodies.len() as u64;
+    if kept > inserted || (!inp.sink && kept != inserted) {
         return Err(fail(format!(
-            "inserted {} of {} particles: the factory region is too small for the feed rate",
-            last.bodies.len(),
+            "the final dump holds {kept} particles, but {inserted} were inserted"
+        )));
+    }
+    // A run that outlasts its feeds must have inserted every particle (LIGGGHTS drops
+    // what it cannot place; the built-in engine defers it): otherwise the two would differ.
+    let tick = 2e-3 + 2.0 * inp.dt;
+    if last.time > inp.feeds_end + tick && inserted < inp.expected_particles {
+        return Err(fail(format!(
+            "inserted {inserted} of {} particles: the factory region is too small for the \
+             feed rate",
             inp.expected_particles
         )));
     }
@@ -141,7 +144,7 @@ pub fn run(
         simulated_s: last.time,
         ended: builtin::ended_at(&spec.tests[&req.test], req, last.time, inp.dt)?,
         in_flight: measured.in_flight,
-        removed: 0,
+        removed: (inserted - kept) as usize,
         final_snapshot: last,
     })
 }
