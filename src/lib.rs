@@ -11,9 +11,11 @@
 pub mod calibrate;
 pub mod check;
 pub mod cli;
+pub mod csv;
 pub mod dem;
 pub mod diagnose;
 pub mod diagnostics;
+pub mod disk;
 pub mod doe;
 pub mod lsp;
 pub mod plan;

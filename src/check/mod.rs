@@ -2,13 +2,15 @@
 //! bounds and design feasibility checked. Every problem becomes a diagnostic; the pass
 //! carries on and returns a spec only when there are no errors.
 
+mod body;
 mod design;
 mod items;
 mod liggghts;
+mod measure;
 pub mod preflight;
 mod sizes;
 pub mod spec;
-mod tests;
+mod test_block;
 mod values;
 
 pub use spec::*;
@@ -317,7 +319,8 @@ impl<'a> Checker<'a> {
                 file,
                 &materials,
                 &particles,
-                fidelities.get(&study.fidelity),
+                (&study.fidelity, &fidelities),
+                &parameters,
                 &tests,
             );
         }
@@ -336,6 +339,7 @@ impl<'a> Checker<'a> {
             tests,
             measurements,
             design,
+            mesh_digests: IndexMap::new(),
         })
     }
 
@@ -352,13 +356,11 @@ impl<'a> Checker<'a> {
                 _ => continue,
             };
             if let Some(first) = seen.get(&(kind, id.name.clone())) {
-                let d = Diagnostic::new(
-                    Code::Duplicate,
+                let d = Diagnostic::new_defined_twice(
+                    &format!("{kind} `{}`", id.name),
                     id.span,
-                    format!("{kind} `{}` is defined twice", id.name),
+                    *first,
                 )
-                .label("second definition")
-                .also(*first, "first defined here")
                 .help(format!("rename one of them or delete the second `{kind}`"));
                 self.err(d);
                 continue;

@@ -21,18 +21,21 @@ pub fn scene(spec: &Spec, req: &RunRequest, meshes: &Meshes) -> Result<Scene, Ru
 }
 
 /// The scene of a request as its identity sees it ([`crate::run::store::run_hash`]): the
-/// very lowering of [`scene`], except that a mesh body is its file and scale (the bytes
-/// are read by the command line, after the run is named).
+/// very lowering of [`scene`], except that a mesh body is its file, the SHA-256 of the
+/// file's bytes ([`Spec::mesh_digests`]) and its scale, not its triangles.
 pub fn identity_scene(spec: &Spec, req: &RunRequest) -> Result<Scene, RunError> {
     lower(spec, req, None)
 }
 
-/// A mesh body in an identity scene: the file it is read from and its scale. Never
-/// simulated: it has no contacts and no extent.
+/// A mesh body in an identity scene: the file it is read from, its bytes' SHA-256 (`None`
+/// while the spec's meshes are unread) and its scale. Never simulated: it has no contacts
+/// and no extent.
 #[derive(Debug)]
 struct MeshFile {
     #[allow(dead_code)] // read through Debug, by the identity
     path: String,
+    #[allow(dead_code)]
+    sha256: Option<String>,
     #[allow(dead_code)]
     scale: f64,
 }
@@ -151,12 +154,22 @@ fn lower(spec: &Spec, req: &RunRequest, meshes: Option<&Meshes>) -> Result<Scene
             BodyShape::Mesh { path, scale } => match meshes {
                 None => Arc::new(MeshFile {
                     path: path.clone(),
+                    sha256: spec.mesh_digests.get(path).cloned(),
                     scale: *scale,
                 }),
                 Some(meshes) => {
                     let bytes = meshes.get(path).ok_or_else(|| {
                         RunError::Lower(format!("body `{name}`: mesh `{path}` was not loaded"))
                     })?;
+                    // The run is named by the bytes stamped in the spec: run no others.
+                    if let Some(named) = spec.mesh_digests.get(path) {
+                        if crate::run::store::digest(bytes) != *named {
+                            return Err(RunError::Lower(format!(
+                                "body `{name}`: mesh `{path}` is not the file the run is \
+                                 named by (it changed after it was read)"
+                            )));
+                        }
+                    }
                     Arc::new(
                         Mesh::from_stl(bytes, *scale)
                             .map_err(|e| RunError::Lower(format!("body `{name}`: {e}")))?,
@@ -257,7 +270,34 @@ fn rough_layer(
     base: Arc<dyn Surface>,
     r: &dyn Fn(&check::Val) -> Result<f64, RequestError>,
 ) -> Result<Arc<dyn Surface>, RunError> {
-    use crate::dem::geometry::{layer, Face, FixedSpheres};
+    let spheres = layer_of(name, shape, rough, r)?;
+    Ok(Arc::new(
+        crate::dem::geometry::FixedSpheres::new(spheres, Some(base))
+            .map_err(|m| RunError::Lower(format!("body `{name}`: {m}")))?,
+    ))
+}
+
+/// The fixed spheres `[x, y, z, r]` of body `name`'s rough layer in the body's frame (as
+/// the built-in engine places them), or `None` for a smooth body: what another engine
+/// needs to build the same layer (the LIGGGHTS backend's frozen atoms).
+pub fn rough_spheres(
+    name: &str,
+    body: &check::Body,
+    req: &RunRequest,
+) -> Result<Option<Vec<[f64; 4]>>, RunError> {
+    match &body.rough {
+        None => Ok(None),
+        Some(rough) => layer_of(name, &body.shape, rough, &|v| resolve(v, req)).map(Some),
+    }
+}
+
+fn layer_of(
+    name: &str,
+    shape: &BodyShape,
+    rough: &check::Rough,
+    r: &dyn Fn(&check::Val) -> Result<f64, RequestError>,
+) -> Result<Vec<[f64; 4]>, RunError> {
+    use crate::dem::geometry::{layer, Face};
     let top = matches!(rough.face, check::Face::Top);
     let face = match shape {
         BodyShape::Cylinder {
@@ -277,11 +317,8 @@ fn rough_layer(
             )))
         }
     };
-    let fail = |m: String| RunError::Lower(format!("body `{name}`: {m}"));
-    let spheres = layer(face, rough.radius, rough.coverage, rough.seed).map_err(fail)?;
-    Ok(Arc::new(
-        FixedSpheres::new(spheres, Some(base)).map_err(fail)?,
-    ))
+    layer(face, rough.radius, rough.coverage, rough.seed)
+        .map_err(|m| RunError::Lower(format!("body `{name}`: {m}")))
 }
 
 /// The template for `particle` scaled by `k`, added on first use.
@@ -482,10 +519,7 @@ fn factory_region(
 
 /// The end criteria of a run of `test`: settling where the responses measure (or where
 /// `settled(on ...)` says), convergence of a response, the sink.
-pub(super) fn end_criteria<'a>(
-    test: &'a check::Test,
-    req: &'a RunRequest,
-) -> Result<End<'a>, RunError> {
+pub fn end_criteria<'a>(test: &'a check::Test, req: &'a RunRequest) -> Result<End<'a>, RunError> {
     let r = |v: &check::Val| resolve(v, req);
     let column = |body: &str| body_region(test, body, req).map(|(g, _)| unbounded_above(g));
     let settle = match &test.run.settle {
