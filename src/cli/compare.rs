@@ -378,6 +378,7 @@ pub fn run(args: &Args) -> ExitCode {
                 .as_ref(),
             "calibrate",
             None,
+            Default::default(),
         ) {
             Ok(f) => (f.best, "calibrate"),
             Err(e) => return err_exit(e, 1),

@@ -18,6 +18,7 @@ use super::Sim;
 use crate::check::Spec;
 use crate::plan::run_seed;
 use crate::run::execute::{through_store, Job, LocalPool};
+pub use crate::stats::mean_sd;
 use indexmap::IndexMap;
 use serde::Serialize;
 
@@ -330,18 +331,6 @@ pub fn plan_runs(spec: &Spec, plan: &[usize]) -> usize {
         reps[g] = reps[g].max(r);
     }
     reps.iter().sum()
-}
-
-/// Mean and sample standard deviation (0 for fewer than two values).
-pub fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n.max(1.0);
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (mean, sd)
 }
 
 /// `size = 0.5, fill = 0.0005` (SI).

@@ -206,6 +206,7 @@ pub fn diagnose(
         &global,
         "recalibrate",
         Some(&noise),
+        Default::default(),
     )?;
     let mut evaluations = 1 + re.evaluations;
     let b = &re.best;
@@ -635,7 +636,7 @@ fn probe(
         knob: fitted_knob,
         warm: warm.as_ref(),
     };
-    let fit = match recalibrate::refit_with(
+    let fit = match recalibrate::refit(
         fit_spec,
         &start,
         &cfree,

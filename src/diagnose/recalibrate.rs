@@ -632,33 +632,12 @@ fn ss(z: &[f64]) -> f64 {
 }
 
 /// Fit `free` (parameters of `spec`, each with a range) starting from `start` with
-/// `search`, the residual noise given or that of `start` (its replicate plan included).
-/// With no free parameter it is the comparison at `start`.
-pub fn refit(
-    spec: &Spec,
-    start: &IndexMap<String, f64>,
-    free: &[String],
-    sim: &Sim,
-    search: &dyn Search,
-    label: &str,
-    noise: Option<&[Noise]>,
-) -> Result<Refit, String> {
-    refit_with(
-        spec,
-        start,
-        free,
-        sim,
-        search,
-        label,
-        noise,
-        Extra::default(),
-    )
-}
-
-/// [`refit`] with a knob fitted as one more dimension (its start at the knob's `off`
-/// value, else mid-range) and a warm start.
+/// `search`, the residual noise given or that of `start` (its replicate plan included),
+/// and, through `extra`, a knob fitted as one more dimension (its start at the knob's
+/// `off` value, else mid-range) and a warm start. With no free parameter it is the
+/// comparison at `start`.
 #[allow(clippy::too_many_arguments)]
-pub fn refit_with(
+pub fn refit(
     spec: &Spec,
     start: &IndexMap<String, f64>,
     free: &[String],

@@ -204,15 +204,6 @@ fn other_targets(
         .collect()
 }
 
-/// The sample sd of `v` and its degrees of freedom (none for fewer than two values).
-fn sample_sd(v: &[f64]) -> Option<(f64, usize)> {
-    (v.len() > 1).then(|| {
-        let m = v.iter().sum::<f64>() / v.len() as f64;
-        let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
-        (var.sqrt(), v.len() - 1)
-    })
-}
-
 /// A `calibrate` stage (or the classic chain's follow-up after a failed verification).
 #[derive(Clone, Debug, Serialize)]
 pub struct CalibrateOut {
@@ -1054,7 +1045,7 @@ impl Ctx<'_> {
             surface
                 .and_then(|s| s.fits.get(k))
                 .and_then(|f| f.mse.map(|m| (m.sqrt(), f.residual_df)))
-                .or_else(|| sample_sd(runs))
+                .or_else(|| (runs.len() > 1).then(|| (stats::mean_sd(runs).1, runs.len() - 1)))
         };
         let noise = noise_of(0, &y);
         let sd =
