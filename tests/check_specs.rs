@@ -151,9 +151,9 @@ fn impossible_numbers_are_errors_on_their_line() {
             Code::OutOfBounds,
         ),
         (
-            "surface  box",
-            "box_behnken",
-            "box_behnkn",
+            "screen    plackett",
+            "plackett_burman",
+            "plackett_burmn",
             Code::DesignStage,
         ),
         (
