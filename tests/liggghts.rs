@@ -399,6 +399,57 @@ fn small_pour_repose_angle_agrees_with_the_builtin_engine() {
     );
 }
 
+/// The example's pedestal made small (a 16 mm disc, 1 g at 10 g/s, at most 0.4 s), poured
+/// from a zone of `region` (diameter, height) 10 mm above it.
+fn small_pedestal_text(region: &str) -> String {
+    let text = pedestal_text()
+        .replace("diameter 40 mm, height 1 mm", "diameter 16 mm, height 1 mm")
+        .replace(
+            "region cylinder(at (0, 0, 40) mm, diameter 24 mm, height 10 mm)",
+            &format!("region cylinder(at (0, 0, 30) mm, {region})"),
+        )
+        .replace(
+            "bead(mass 16 g, rate 40 g/s)",
+            "bead(mass 1 g, rate 10 g/s)",
+        )
+        .replace("settled(max 3 s)", "settled(max 0.4 s)");
+    assert!(
+        text.contains(region) && text.contains("mass 1 g") && text.contains("max 0.4 s"),
+        "the example changed: update the replacements"
+    );
+    text
+}
+
+/// A factory region too small for its feed: LIGGGHTS cannot place every particle it draws
+/// and drops the small ones (it inserts large to small), so a size distribution would not
+/// be the spec's. An error, with the count, rather than a pile of other beads (about 2 s;
+/// 10 of the insertion steps of this 10 mm x 6 mm zone come up short, none of the
+/// 14 mm x 6 mm one below).
+#[test]
+fn a_crowded_factory_region_with_a_size_distribution_is_an_error_on_liggghts() {
+    if !liggghts_installed() {
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED a_crowded_factory_region_with_a_size_distribution_is_an_error_on_liggghts: \
+             `liggghts` is not on the PATH"
+        );
+        return;
+    }
+    let spec = checked(
+        &small_pedestal_text("diameter 10 mm, height 6 mm"),
+        &on_liggghts(1),
+    );
+    let req = run::request(&spec, "heap", &[("mur".into(), 0.2)], &[], 1, "full").expect("request");
+    let e = liggghts::run(&spec, &req, &Default::default(), &cfg(&spec, "heap"))
+        .expect_err("a crowded region must not pass")
+        .to_string();
+    assert!(
+        e.contains("insertions placed fewer particles than requested") && e.contains("size mix"),
+        "{e}"
+    );
+}
+
 /// A small rough pedestal (a 16 mm disc of frozen 1 mm spheres) with a sink, run on
 /// LIGGGHTS (about 2 s): the frozen atoms stay out of the particles read back, the sink
 /// took what fell off (and only that), and the count adds up.
@@ -412,17 +463,7 @@ fn a_rough_pedestal_with_a_sink_runs_on_liggghts() {
         );
         return;
     }
-    let text = pedestal_text()
-        .replace("diameter 40 mm, height 1 mm", "diameter 16 mm, height 1 mm")
-        .replace(
-            "region cylinder(at (0, 0, 40) mm, diameter 16 mm, height 10 mm)",
-            "region cylinder(at (0, 0, 30) mm, diameter 10 mm, height 6 mm)",
-        )
-        .replace(
-            "bead(mass 16 g, rate 40 g/s)",
-            "bead(mass 1 g, rate 10 g/s)",
-        )
-        .replace("settled(max 3 s)", "settled(max 0.4 s)");
+    let text = small_pedestal_text("diameter 14 mm, height 6 mm");
     let spec = checked(&text, &on_liggghts(1));
     let req = run::request(&spec, "heap", &[("mur".into(), 0.2)], &[], 1, "full").expect("request");
     let out =

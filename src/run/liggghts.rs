@@ -21,10 +21,12 @@ pub use input::{input, Input};
 pub use process::run;
 
 /// The version of the input calib writes, part of a LIGGGHTS run's identity
-/// ([`crate::run::store::run_hash`]): bumped when the same request gives another input.
-/// i2: rough layers as frozen atoms, `sink`, the built-in settle region, seeds drawn
-/// 1000 apart (i1 gave run seeds 2 and 3 the same insertion seeds).
-pub const INPUT_VERSION: &str = "liggghts-input i2";
+/// ([`crate::run::store::run_hash`]): bumped when the same request gives another input or
+/// another outcome. i2: rough layers as frozen atoms, `sink`, the built-in settle region,
+/// seeds drawn 1000 apart (i1 gave run seeds 2 and 3 the same insertion seeds). i3: a
+/// size distribution whose insertions came up short is an error (its stored i2 runs poured
+/// another size mix).
+pub const INPUT_VERSION: &str = "liggghts-input i3";
 
 /// The input file's name in the work folder.
 pub const INPUT: &str = "in.calib";

@@ -24,6 +24,9 @@ pub struct Input {
     pub feeds_end: f64,
     /// Whether a sink removes particles (the final dump then holds fewer than inserted).
     pub sink: bool,
+    /// Whether a feed draws from a size distribution (several templates): LIGGGHTS then
+    /// must place every insertion it attempts, or its size mix is not the spec's.
+    pub distribution: bool,
 }
 
 /// The line the script prints at its end: the particles the factories inserted.
@@ -362,6 +365,7 @@ pub fn input(
     let mut expected = 0u64;
     let mut feeds_end: f64 = 0.0;
     let mut k = 0usize;
+    let mut distribution = false;
     for (fi, f) in scene.factories.iter().enumerate() {
         let region = format!("factory_{}", fi + 1);
         let as_region = match f.region {
@@ -391,6 +395,7 @@ pub fn input(
             if classes.is_empty() {
                 classes.push((it.template, 1.0));
             }
+            distribution |= classes.len() > 1;
             let mut masses = Vec::new();
             for (t, _) in &classes {
                 masses.push(
@@ -577,6 +582,7 @@ pub fn input(
         expected_particles: expected,
         feeds_end,
         sink: end.sink.is_some(),
+        distribution,
     })
 }
 

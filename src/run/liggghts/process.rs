@@ -17,6 +17,16 @@ fn errors(text: &str) -> Vec<String> {
         .collect()
 }
 
+/// LIGGGHTS' warning for an insertion step that placed fewer particles than it drew.
+const SHORT: &str = "Less insertions than requested";
+
+/// Insertion steps of a LIGGGHTS log that placed fewer particles than they drew.
+fn short_insertions(log: &str) -> usize {
+    log.lines()
+        .filter(|l| l.trim_start().starts_with("WARNING") && l.contains(SHORT))
+        .count()
+}
+
 static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// A fresh work folder under the system's temporary folder.
@@ -127,6 +137,19 @@ pub fn run(
             inp.expected_particles
         )));
     }
+    // A size distribution needs every attempted insertion placed: LIGGGHTS orders each
+    // insertion's particles from large to small and drops those it cannot place, so a
+    // crowded factory region pours more large beads than the spec draws (the built-in
+    // engine defers instead and pours more small ones: docs/liggghts.md, "The rough
+    // pedestal").
+    let short = short_insertions(&log);
+    if inp.distribution && short > 0 {
+        return Err(fail(format!(
+            "{short} insertions placed fewer particles than requested (`{SHORT}`): with a \
+             size distribution LIGGGHTS drops the small ones it cannot place, so the size mix \
+             is not the spec's; widen the factory region or lower the feed rate"
+        )));
+    }
     let frames = match std::fs::read_to_string(dir.join(FRAMES_DUMP)) {
         Ok(t) => parse_dump(&t, inp.dt).map_err(fail)?,
         Err(_) => Vec::new(),
@@ -147,4 +170,21 @@ pub fn run(
         removed: (inserted - kept) as usize,
         final_snapshot: last,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_insertions_are_counted_from_the_warnings() {
+        // Lines as LIGGGHTS 3.8.0 writes them (a crowded region, seed 1).
+        let log = "INFO: Particle insertion ins1: inserted 8 particle templates (mass 8.2e-05) at step 1565\n\
+                   WARNING: Particle insertion: Less insertions than requested (./src/fix_insert.cpp:814)\n\
+                   INFO: Particle insertion ins1: inserted 4 particle templates (mass 4.9e-05) at step 1749\n\
+                   WARNING: Particle insertion: Less insertions than requested (./src/fix_insert.cpp:814)\n\
+                   WARNING: Lost atoms: original 12 current 11\n";
+        assert_eq!(short_insertions(log), 2);
+        assert_eq!(short_insertions("INFO: inserted 8 particle templates\n"), 0);
+    }
 }
