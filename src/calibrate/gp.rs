@@ -40,11 +40,15 @@ pub struct Gp {
     x: Vec<Vec<f64>>,
     /// The observations, original units.
     y: Vec<f64>,
+    /// Variance of each observation beyond the run-to-run noise, standardised units (0
+    /// for a run made as the others; an earlier stage's run with other factors set
+    /// elsewhere carries what they add).
+    extra: Vec<f64>,
     /// Standardisation of the response: y = mean + scale · ỹ.
     mean: f64,
     scale: f64,
     pub hyper: Hyper,
-    /// Lower Cholesky factor of K + σ²ₙ I, row-major n × n.
+    /// Lower Cholesky factor of K + σ²ₙ I + diag(extra), row-major n × n.
     chol: Vec<f64>,
     /// (K + σ²ₙ I)⁻¹ ỹ.
     alpha: Vec<f64>,
@@ -122,9 +126,15 @@ fn backward(l: &[f64], n: usize, b: &mut [f64]) {
     }
 }
 
-/// The factorised covariance of the data under `h`: (L, α, log-likelihood), with a
-/// growing jitter when the matrix is numerically singular.
-fn factor(x: &[Vec<f64>], y: &[f64], h: &Hyper) -> Option<(Vec<f64>, Vec<f64>, f64)> {
+/// The factorised covariance of the data under `h` (each point's `extra` variance added
+/// to the noise): (L, α, log-likelihood), with a growing jitter when the matrix is
+/// numerically singular.
+fn factor(
+    x: &[Vec<f64>],
+    y: &[f64],
+    extra: &[f64],
+    h: &Hyper,
+) -> Option<(Vec<f64>, Vec<f64>, f64)> {
     let n = x.len();
     let mut jitter = 0.0;
     for _ in 0..6 {
@@ -135,7 +145,7 @@ fn factor(x: &[Vec<f64>], y: &[f64], h: &Hyper) -> Option<(Vec<f64>, Vec<f64>, f
                 k[i * n + j] = v;
                 k[j * n + i] = v;
             }
-            k[i * n + i] += h.noise_var + jitter;
+            k[i * n + i] += h.noise_var + extra[i] + jitter;
         }
         if cholesky(&mut k, n).is_some() {
             let mut alpha = y.to_vec();
@@ -153,11 +163,11 @@ fn factor(x: &[Vec<f64>], y: &[f64], h: &Hyper) -> Option<(Vec<f64>, Vec<f64>, f
 
 /// Log posterior (marginal likelihood + priors) of the log hyperparameters θ =
 /// (log ℓ₁ … log ℓ_d, log σ²_f, log σ²_n) and its gradient.
-fn objective(x: &[Vec<f64>], y: &[f64], theta: &[f64]) -> Option<(f64, Vec<f64>)> {
+fn objective(x: &[Vec<f64>], y: &[f64], extra: &[f64], theta: &[f64]) -> Option<(f64, Vec<f64>)> {
     let n = x.len();
     let d = theta.len() - 2;
     let h = hyper_of(theta);
-    let (l, alpha, ll) = factor(x, y, &h)?;
+    let (l, alpha, ll) = factor(x, y, extra, &h)?;
     // W = ααᵀ − K⁻¹ (K⁻¹ from the factor, column by column)
     let mut kinv = vec![0.0; n * n];
     for c in 0..n {
@@ -230,15 +240,22 @@ impl Gp {
     /// Fit a process to responses `y` at coded points `x` (at least one point), the
     /// hyperparameters by MAP from several deterministic starts.
     pub fn fit(x: &[Vec<f64>], y: &[f64]) -> Result<Gp, String> {
-        if x.is_empty() || x.len() != y.len() {
+        Gp::fit_with_extra(x, y, &vec![0.0; y.len()])
+    }
+
+    /// [`Gp::fit`] where observation i has a known variance `extra[i]` (original units²)
+    /// beyond the run-to-run noise, which is fitted over all of them alike.
+    pub fn fit_with_extra(x: &[Vec<f64>], y: &[f64], extra: &[f64]) -> Result<Gp, String> {
+        if x.is_empty() || x.len() != y.len() || extra.len() != y.len() {
             return Err("a surrogate needs at least one point and one value per point".into());
         }
-        if y.iter().any(|v| !v.is_finite()) {
+        if y.iter().chain(extra).any(|v| !v.is_finite()) || extra.iter().any(|v| *v < 0.0) {
             return Err("a surrogate cannot be fitted to a non-finite response".into());
         }
         let d = x[0].len();
         let (mean, scale) = standardise(y);
         let ys: Vec<f64> = y.iter().map(|v| (v - mean) / scale).collect();
+        let es: Vec<f64> = extra.iter().map(|v| v / (scale * scale)).collect();
         let b = bounds(d);
         let mut starts: Vec<Vec<f64>> = Vec::new();
         for (ls, sn) in [(0.2, -3.0), (-0.7, -5.0), (1.0, -1.5), (0.2, -8.0)] {
@@ -249,8 +266,9 @@ impl Gp {
         }
         let mut best: Option<(f64, Vec<f64>)> = None;
         for s in starts {
-            let f =
-                |t: &[f64]| objective(x, &ys, t).map(|(v, g)| (-v, g.iter().map(|g| -g).collect()));
+            let f = |t: &[f64]| {
+                objective(x, &ys, &es, t).map(|(v, g)| (-v, g.iter().map(|g| -g).collect()))
+            };
             if let Some((t, v)) = lbfgs::minimize(&f, &s, &b, 200) {
                 if best.as_ref().is_none_or(|(bv, _)| v < *bv) {
                     best = Some((v, t));
@@ -258,28 +276,31 @@ impl Gp {
             }
         }
         let (_, theta) = best.ok_or("the surrogate's likelihood could not be evaluated")?;
-        Gp::with(x, y, hyper_of(&theta))
+        Gp::with_scale(x, y, &es, hyper_of(&theta), mean, scale)
     }
 
     /// A process with given hyperparameters (standardised units) on data `x`, `y`.
     pub fn with(x: &[Vec<f64>], y: &[f64], hyper: Hyper) -> Result<Gp, String> {
         let (mean, scale) = standardise(y);
-        Gp::with_scale(x, y, hyper, mean, scale)
+        Gp::with_scale(x, y, &vec![0.0; y.len()], hyper, mean, scale)
     }
 
+    /// `extra`: standardised units.
     fn with_scale(
         x: &[Vec<f64>],
         y: &[f64],
+        extra: &[f64],
         hyper: Hyper,
         mean: f64,
         scale: f64,
     ) -> Result<Gp, String> {
         let ys: Vec<f64> = y.iter().map(|v| (v - mean) / scale).collect();
         let (chol, alpha, ll) =
-            factor(x, &ys, &hyper).ok_or("the surrogate's covariance is singular")?;
+            factor(x, &ys, extra, &hyper).ok_or("the surrogate's covariance is singular")?;
         Ok(Gp {
             x: x.to_vec(),
             y: y.to_vec(),
+            extra: extra.to_vec(),
             mean,
             scale,
             hyper,
@@ -296,7 +317,9 @@ impl Gp {
         xs.extend_from_slice(x);
         let mut ys = self.y.clone();
         ys.extend_from_slice(y);
-        Gp::with_scale(&xs, &ys, self.hyper.clone(), self.mean, self.scale)
+        let mut es = self.extra.clone();
+        es.resize(ys.len(), 0.0);
+        Gp::with_scale(&xs, &ys, &es, self.hyper.clone(), self.mean, self.scale)
     }
 
     /// Posterior of the latent response at coded point `p`, original units.
@@ -409,22 +432,50 @@ mod tests {
             .collect();
         let y: Vec<f64> = x.iter().map(|p| (2.0 * p[0]).sin() + 0.3 * p[1]).collect();
         let theta = vec![-0.3, 0.4, 0.2, -2.0];
-        let (_, g) = objective(&x, &y, &theta).unwrap();
-        for k in 0..theta.len() {
-            let h = 1e-6;
-            let mut a = theta.clone();
-            a[k] += h;
-            let mut b = theta.clone();
-            b[k] -= h;
-            let fd =
-                (objective(&x, &y, &a).unwrap().0 - objective(&x, &y, &b).unwrap().0) / (2.0 * h);
-            // central differences: error O(h²) plus rounding ~1e-9 relative
-            assert!(
-                (fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()),
-                "{k}: {fd} vs {}",
-                g[k]
-            );
+        // with and without extra variances on some points (they enter K, not θ)
+        for extra in [vec![0.0; 7], vec![0.0, 0.3, 0.0, 0.05, 0.0, 0.0, 1.2]] {
+            let (_, g) = objective(&x, &y, &extra, &theta).unwrap();
+            for k in 0..theta.len() {
+                let h = 1e-6;
+                let mut a = theta.clone();
+                a[k] += h;
+                let mut b = theta.clone();
+                b[k] -= h;
+                let fd = (objective(&x, &y, &extra, &a).unwrap().0
+                    - objective(&x, &y, &extra, &b).unwrap().0)
+                    / (2.0 * h);
+                // central differences: error O(h²) plus rounding ~1e-9 relative
+                assert!(
+                    (fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()),
+                    "{k}: {fd} vs {}",
+                    g[k]
+                );
+            }
         }
+    }
+
+    /// A point with a large known extra variance hardly pulls the mean: with three
+    /// points on a line and the middle one offset, the prediction there follows the
+    /// offset when it is an ordinary run, and the outer two when its extra variance is
+    /// 100× the signal's (the weight of an observation is 1/(σ²ₙ + extra), R&W eq. 2.20).
+    #[test]
+    fn extra_variance_down_weights_a_point() {
+        let x = vec![vec![-1.0], vec![0.0], vec![1.0]];
+        let y = vec![-1.0, 2.0, 1.0];
+        let h = Hyper {
+            length: vec![2.0],
+            signal_var: 1.0,
+            noise_var: 0.01,
+        };
+        let (mean, scale) = standardise(&y);
+        let plain = Gp::with_scale(&x, &y, &[0.0; 3], h.clone(), mean, scale).unwrap();
+        let light = Gp::with_scale(&x, &y, &[0.0, 100.0, 0.0], h, mean, scale).unwrap();
+        let (p, l) = (plain.predict(&[0.0]).mean, light.predict(&[0.0]).mean);
+        assert!(p > 1.5, "{p}");
+        assert!(l.abs() < 0.6, "{l}");
+        // and it stays a valid process: conditioning keeps the extra of the old points
+        let c = light.conditioned(&[vec![0.5]], &[0.5]).unwrap();
+        assert_eq!(c.extra, vec![0.0, 100.0, 0.0, 0.0]);
     }
 
     #[test]

@@ -96,6 +96,12 @@ pub struct Options {
     pub seed: u64,
     /// Runs already made (an earlier stage): coded point and one value per target.
     pub prior: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Per prior run (empty: none), the variance of each value beyond the run-to-run
+    /// noise, in the target's units squared: what the run's other settings add (a
+    /// screen's run has the factors this calibration holds at mid-range set to their
+    /// ends). The surrogates weigh such a run by 1/(σ²ₙ + extra), and it never counts as
+    /// a replicate.
+    pub prior_extra_var: Vec<Vec<f64>>,
     /// Stop early, unverified, once the best pass probability anywhere in the box stays
     /// below this in [`GIVE_UP_ROUNDS`] rounds in a row, after at least 2d + 4 runs: the
     /// targets are out of reach of these ranges, and the rest of the budget would not
@@ -118,6 +124,7 @@ impl Default for Options {
             verify_probability: 0.5,
             seed: 1,
             prior: Vec::new(),
+            prior_extra_var: Vec::new(),
             give_up: None,
         }
     }
@@ -181,6 +188,15 @@ pub struct Run {
     pub purpose: Purpose,
     pub round: usize,
     pub values: Vec<f64>,
+    /// Variance beyond the run-to-run noise per value (a prior run's; empty: none).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub extra_var: Vec<f64>,
+}
+
+impl Run {
+    fn extra(&self, k: usize) -> f64 {
+        self.extra_var.get(k).copied().unwrap_or(0.0)
+    }
 }
 
 /// What a calibration found.
@@ -247,6 +263,7 @@ impl State<'_> {
                 purpose: p.purpose,
                 round: self.round,
                 values: y.clone(),
+                extra_var: Vec::new(),
             });
         }
         Ok(ys)
@@ -257,23 +274,33 @@ impl State<'_> {
         (0..self.problem.targets.len())
             .map(|k| {
                 let y: Vec<f64> = self.runs.iter().map(|r| r.values[k]).collect();
-                Gp::fit(&x, &y).map_err(|e| format!("{}: {e}", self.problem.targets[k].label))
+                let e: Vec<f64> = self.runs.iter().map(|r| r.extra(k)).collect();
+                Gp::fit_with_extra(&x, &y, &e)
+                    .map_err(|e| format!("{}: {e}", self.problem.targets[k].label))
             })
             .collect()
+    }
+
+    /// The pure-error estimate of target k over the runs that are true replicates
+    /// (none with an extra variance: a screen's runs that share a point in these factors
+    /// differ in others).
+    fn pure_error(&self, k: usize) -> Option<(f64, usize)> {
+        let (x, y): (Vec<Vec<f64>>, Vec<f64>) = self
+            .runs
+            .iter()
+            .filter(|r| r.extra(k) == 0.0)
+            .map(|r| (r.coded.clone(), r.values[k]))
+            .unzip();
+        gp::pure_error(&x, &y)
     }
 
     /// The run-to-run sd of each target: the surrogate's noise estimate, or the
     /// replicates' pooled (pure-error) sd when that is larger — a smooth surrogate can
     /// explain scatter as signal, replicates cannot.
     fn noise(&self, gps: &[Gp]) -> Vec<f64> {
-        let x: Vec<Vec<f64>> = self.runs.iter().map(|r| r.coded.clone()).collect();
         gps.iter()
             .enumerate()
-            .map(|(k, g)| {
-                let y: Vec<f64> = self.runs.iter().map(|r| r.values[k]).collect();
-                let pe = gp::pure_error(&x, &y).map_or(0.0, |(s, _)| s);
-                g.noise_sd().max(pe)
-            })
+            .map(|(k, g)| g.noise_sd().max(self.pure_error(k).map_or(0.0, |(s, _)| s)))
             .collect()
     }
 
@@ -331,8 +358,15 @@ pub fn calibrate(
         used: 0,
         round: 0,
     };
-    for (c, y) in &opts.prior {
-        if c.len() != d || y.len() != problem.targets.len() {
+    if !opts.prior_extra_var.is_empty() && opts.prior_extra_var.len() != opts.prior.len() {
+        return Err("the prior runs' extra variances do not match the prior runs".into());
+    }
+    for (i, (c, y)) in opts.prior.iter().enumerate() {
+        let extra_var = opts.prior_extra_var.get(i).cloned().unwrap_or_default();
+        if c.len() != d
+            || y.len() != problem.targets.len()
+            || !(extra_var.is_empty() || extra_var.len() == y.len())
+        {
             return Err("a prior run has the wrong number of factors or values".into());
         }
         st.runs.push(Run {
@@ -340,6 +374,7 @@ pub fn calibrate(
             purpose: Purpose::Prior,
             round: 0,
             values: y.clone(),
+            extra_var,
         });
     }
     let initial = match (opts.initial, opts.prior.is_empty()) {
@@ -504,12 +539,8 @@ pub fn calibrate(
             acquisition::maximise(&|x| -view.misfit_of_mean(x), d, &anchors, opts.seed ^ 0xF1).0
         }
     };
-    let x: Vec<Vec<f64>> = st.runs.iter().map(|r| r.coded.clone()).collect();
     let pure_error = (0..problem.targets.len())
-        .map(|k| {
-            let y: Vec<f64> = st.runs.iter().map(|r| r.values[k]).collect();
-            gp::pure_error(&x, &y)
-        })
+        .map(|k| st.pure_error(k))
         .collect();
     let importance = importance(&gps, d, opts.seed);
     let noise_sd = st.noise(&gps);

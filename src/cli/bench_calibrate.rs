@@ -15,10 +15,11 @@ pub struct Args {
     /// Seeds (study seeds 1 … N) per case and method
     #[arg(long, default_value_t = 10)]
     pub seeds: u64,
-    /// Cases: eq12, valley, two, sparse, bimodal, unreachable, inconsistent (comma-separated), or all
+    /// Cases: eq12, valley, two, sparse, wide, bimodal, unreachable, inconsistent (comma-separated), or all
     #[arg(long, default_value = "all")]
     pub cases: String,
-    /// Methods: calibrate, classic (comma-separated), or all
+    /// Methods: calibrate, screened (a Plackett–Burman screen, then calibrate), classic
+    /// (comma-separated), or all
     #[arg(long, default_value = "all")]
     pub methods: String,
     /// Simulations at once
@@ -99,6 +100,17 @@ fn sparse(x: &[f64]) -> Vec<f64> {
     vec![30.0 + 3.0 * x[1] - 2.0 * x[3] + 1.0 * x[1] * x[3] + 0.3 * x[0]]
 }
 
+/// Eleven factors as in a real screening: three carry the response (with an interaction
+/// and a curvature), three more a little, five nothing.
+fn wide(x: &[f64]) -> Vec<f64> {
+    vec![
+        38.0 + 2.0 * x[0] - 1.5 * x[3] + 1.2 * x[7] + 0.6 * x[0] * x[7] - 0.5 * x[3] * x[3]
+            + 0.15 * x[1]
+            - 0.1 * x[5]
+            + 0.08 * x[9],
+    ]
+}
+
 /// A smooth response whose run-to-run scatter is bimodal (see [`Noise::Bimodal`]).
 fn bimodal(x: &[f64]) -> Vec<f64> {
     vec![7.0 + 1.2 * x[0] + 0.6 * x[1] - 0.4 * x[0] * x[0]]
@@ -113,7 +125,7 @@ fn two(x: &[f64]) -> Vec<f64> {
     ]
 }
 
-const CASES: [Case; 7] = [
+const CASES: [Case; 8] = [
     Case {
         name: "eq12",
         what: "the study's eq. 12 over its Box–Behnken region, noise sd 0.45° (its pure error)",
@@ -169,6 +181,28 @@ const CASES: [Case; 7] = [
         reachable: true,
     },
     Case {
+        name: "wide",
+        what: "eleven factors, three of which carry the response (three more a little), noise sd 0.45°",
+        params: &[
+            ("p1", 0.1, 0.9),
+            ("p2", 0.1, 0.9),
+            ("p3", 0.1, 0.9),
+            ("p4", 0.1, 0.9),
+            ("p5", 0.1, 0.9),
+            ("p6", 0.1, 0.9),
+            ("p7", 0.1, 0.9),
+            ("p8", 0.1, 0.9),
+            ("p9", 0.1, 0.9),
+            ("p10", 0.1, 0.9),
+            ("p11", 0.1, 0.9),
+        ],
+        responses: &[("angle", "repose_angle(on plate)", "39.5 deg", 0.45, DEG)],
+        tolerance_percent: 2.0,
+        truth: wide,
+        noise: Noise::Gaussian,
+        reachable: true,
+    },
+    Case {
         name: "bimodal",
         what: "a heap height whose scatter is bimodal (30 % of runs in the upper mode), sd 0.35 mm",
         params: &[("a", 0.2, 0.8), ("b", 0.2, 0.8)],
@@ -208,11 +242,12 @@ const CASES: [Case; 7] = [
     },
 ];
 
-const CASE_NAMES: [&str; 7] = [
+const CASE_NAMES: [&str; 8] = [
     "eq12",
     "valley",
     "two",
     "sparse",
+    "wide",
     "bimodal",
     "unreachable",
     "inconsistent",
@@ -315,6 +350,14 @@ fn spec_text(case: &Case, method: &str, seed: u64, exe: &str) -> String {
         "calibrate" => s.push_str(&format!(
             "design {{\n  calibrate bayesian(budget 40)\n  verify replicates(3, tolerance {tol} %)\n}}\n"
         )),
+        // a Plackett–Burman screen of the smallest size for the factors, then the
+        // calibration over the significant ones
+        "screened" => {
+            let runs = (case.params.len() / 4 + 1) * 4;
+            s.push_str(&format!(
+                "design {{\n  screen plackett_burman(runs {runs}, centers 1, alpha 0.05)\n  calibrate bayesian(budget 40)\n  verify replicates(3, tolerance {tol} %)\n}}\n"
+            ))
+        }
         _ => {
             let surface = if case.params.len() >= 3 {
                 "box_behnken(centers 5)"
@@ -426,7 +469,8 @@ pub fn run(args: &Args) -> ExitCode {
         }
     };
     let cases = pick(&args.cases, &CASE_NAMES);
-    let methods = pick(&args.methods, &["calibrate", "classic"]);
+    const METHODS: [&str; 3] = ["calibrate", "screened", "classic"];
+    let methods = pick(&args.methods, &METHODS);
     let dir = args.dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("calib-bench-calibrate-{}", std::process::id()))
     });
@@ -444,8 +488,8 @@ pub fn run(args: &Args) -> ExitCode {
             return ExitCode::from(2);
         };
         for m in &methods {
-            if m != "calibrate" && m != "classic" {
-                eprintln!("error: unknown method `{m}` (calibrate, classic)");
+            if !METHODS.contains(&m.as_str()) {
+                eprintln!("error: unknown method `{m}` ({})", METHODS.join(", "));
                 return ExitCode::from(2);
             }
             let mut sims = Vec::new();

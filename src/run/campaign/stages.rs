@@ -58,11 +58,16 @@ impl StageKind {
 }
 
 /// What the screen hands on: the factors it found significant and its linear model
-/// (coded intercept, one slope per free parameter) that the climb follows.
+/// (coded intercept, one slope per free parameter) that the climb follows, and its runs
+/// (coded over `factors`, one value per objective) for a calibration after it.
 pub(super) struct Screened {
     pub significant: Vec<String>,
     pub intercept: f64,
     pub slopes: Vec<f64>,
+    pub factors: Vec<String>,
+    pub ranges: Vec<Range>,
+    pub coded: Vec<Vec<f64>>,
+    pub values: Vec<Vec<f64>>,
 }
 
 /// What the climb hands on: its factors, its path and the step closest to the goal
@@ -188,7 +193,7 @@ impl Walk<'_> {
             &y,
             &model,
             &FitOptions {
-                ranges: Some(ranges),
+                ranges: Some(ranges.clone()),
                 ..FitOptions::default()
             },
         )
@@ -213,6 +218,10 @@ impl Walk<'_> {
             significant: sig.clone(),
             intercept: fit.coefficients[0].coded,
             slopes,
+            factors: factors.clone(),
+            ranges: ranges.clone(),
+            coded: design.runs.clone(),
+            values: ys.clone(),
         });
         let primary = self.primary();
         Ok(StageResult::Screen {
@@ -482,7 +491,8 @@ impl Walk<'_> {
     ) -> Result<StageResult, String> {
         let spec = ctx.spec;
         let c = &self.carried;
-        let (factors, ranges, prior) = match (&c.surface, &c.climb, factors.is_empty()) {
+        let listed = !factors.is_empty();
+        let (factors, ranges, prior) = match (&c.surface, &c.climb, !listed) {
             (_, _, false) => (factors.to_vec(), plan::ranges(spec, factors), Vec::new()),
             (Some(s), _, true) => (
                 s.factors.clone(),
@@ -500,6 +510,13 @@ impl Walk<'_> {
                 (f, r, Vec::new())
             }
         };
+        // After a screen (and nothing between), its runs start the calibration.
+        let (prior, prior_extra_var) = match (&c.screen, &c.surface, &c.climb, listed) {
+            (Some(s), None, None, false) if prior.is_empty() => {
+                screen_prior(s, &factors, self.objectives.len())
+            }
+            _ => (prior, Vec::new()),
+        };
         let (replicates, tolerance) = verify_settings(spec);
         let o = calibrate::Options {
             budget: budget as usize,
@@ -509,6 +526,7 @@ impl Walk<'_> {
             tolerance: Some(tolerance),
             seed: spec.study.seed,
             prior,
+            prior_extra_var,
             give_up: Some(GIVE_UP),
             ..calibrate::Options::default()
         };
@@ -587,5 +605,119 @@ impl Walk<'_> {
             out.push(StageResult::Calibrate(Box::new(follow)));
         }
         Ok(out)
+    }
+}
+
+/// A run handed to a calibration: its coded point and one value per objective.
+type PriorRun = (Vec<f64>, Vec<f64>);
+
+/// A screen's runs as the prior runs of a calibration over `factors` (a subset of the
+/// screen's): each run's point in those factors and its values. The factors the
+/// calibration holds at mid-range were at their ends in the screen; their effects on
+/// objective k, from a main-effect fit of its screen values, enter as a known extra
+/// variance, Σⱼ (β̂ₖⱼ xᵢⱼ)², so that the surrogates weigh the run accordingly (centre runs
+/// have none). Nothing when a fit is impossible (a saturated design).
+fn screen_prior(
+    s: &Screened,
+    factors: &[String],
+    objectives: usize,
+) -> (Vec<PriorRun>, Vec<Vec<f64>>) {
+    let none = (Vec::new(), Vec::new());
+    let Some(keep) = factors
+        .iter()
+        .map(|f| s.factors.iter().position(|g| g == f))
+        .collect::<Option<Vec<usize>>>()
+    else {
+        return none;
+    };
+    let model = Model::standard(Order::Linear, &s.factors);
+    let opts = FitOptions {
+        ranges: Some(s.ranges.clone()),
+        ..FitOptions::default()
+    };
+    let mut slopes: Vec<Vec<f64>> = Vec::new();
+    for k in 0..objectives {
+        let y: Vec<f64> = s.values.iter().map(|r| r[k]).collect();
+        let Ok(fit) = stats::fit(&s.coded, &y, &model, &opts) else {
+            return none;
+        };
+        let b: Vec<f64> = s
+            .factors
+            .iter()
+            .map(|f| {
+                let c = fit.coefficients.iter().find(|c| &c.term == f);
+                c.map_or(0.0, |c| c.coded)
+            })
+            .collect();
+        if b.iter().any(|v| !v.is_finite()) {
+            return none;
+        }
+        slopes.push(b);
+    }
+    let prior = s
+        .coded
+        .iter()
+        .zip(&s.values)
+        .map(|(x, y)| (keep.iter().map(|&j| x[j]).collect(), y.clone()))
+        .collect();
+    let extra = s
+        .coded
+        .iter()
+        .map(|x| {
+            slopes
+                .iter()
+                .map(|b| {
+                    (0..x.len())
+                        .filter(|j| !keep.contains(j))
+                        .map(|j| (b[j] * x[j]).powi(2))
+                        .sum()
+                })
+                .collect()
+        })
+        .collect();
+    (prior, extra)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 2² factorial plus a centre run, y = 10 + 2 a + 0.5 b exactly: calibrating over
+    /// `a` alone, each run keeps its a and its value, and carries b's fitted effect,
+    /// (0.5 · ±1)² = 0.25, as extra variance (the centre run none).
+    #[test]
+    fn a_screens_runs_start_a_calibration_over_its_significant_factors() {
+        let coded = vec![
+            vec![-1.0, -1.0],
+            vec![1.0, -1.0],
+            vec![-1.0, 1.0],
+            vec![1.0, 1.0],
+            vec![0.0, 0.0],
+        ];
+        let values: Vec<Vec<f64>> = coded
+            .iter()
+            .map(|x| vec![10.0 + 2.0 * x[0] + 0.5 * x[1]])
+            .collect();
+        let s = Screened {
+            significant: vec!["a".into()],
+            intercept: 10.0,
+            slopes: vec![2.0, 0.5],
+            factors: vec!["a".into(), "b".into()],
+            ranges: vec![Range::new(0.0, 1.0), Range::new(0.0, 1.0)],
+            coded,
+            values: values.clone(),
+        };
+        let (prior, extra) = screen_prior(&s, &["a".to_string()], 1);
+        assert_eq!(prior.len(), 5);
+        for (i, (x, y)) in prior.iter().enumerate() {
+            assert_eq!(x, &vec![s.coded[i][0]]);
+            assert_eq!(y, &values[i]);
+        }
+        for (i, e) in extra.iter().enumerate() {
+            let want = if i == 4 { 0.0 } else { 0.25 };
+            assert!((e[0] - want).abs() < 1e-12, "run {i}: {}", e[0]);
+        }
+        // a factor the screen did not have: no prior
+        assert!(screen_prior(&s, &["c".to_string()], 1).0.is_empty());
     }
 }
