@@ -448,6 +448,14 @@ fn a_crowded_factory_region_with_a_size_distribution_is_an_error_on_liggghts() {
         e.contains("insertions placed fewer particles than requested") && e.contains("size mix"),
         "{e}"
     );
+    // A failed run keeps its work folder for reading; this one was meant to fail.
+    if let Some(dir) = e
+        .split("(work folder ")
+        .nth(1)
+        .and_then(|r| r.strip_suffix(')'))
+    {
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }
 
 /// A small rough pedestal (a 16 mm disc of frozen 1 mm spheres) with a sink, run on
