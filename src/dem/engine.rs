@@ -18,6 +18,7 @@ mod lanes;
 mod neighbours;
 
 pub use lanes::Kernel;
+pub use neighbours::CellIndex;
 
 use super::contact::{History, PairLaw};
 use super::geometry::{Vec3, WallContact};
@@ -375,6 +376,7 @@ pub struct Simulation {
     threads: usize,
     /// The pair kernel (scalar or vector lanes: the same bits).
     kernel: Kernel,
+    cells: CellIndex,
     pool: Arc<rayon::ThreadPool>,
     snapshot_every: Option<f64>,
     clock: Option<Clock>,
@@ -440,6 +442,7 @@ impl Simulation {
             removed_map: None,
             threads: opts.threads,
             kernel: Kernel::best(),
+            cells: CellIndex::Auto,
             pool: Arc::new(pool),
             snapshot_every: opts.snapshot_every,
             clock: None,
@@ -537,6 +540,10 @@ impl Simulation {
             (Kernel::Avx, b) | (Kernel::Sse2, b @ Kernel::Scalar) => b,
             (Kernel::Sse2, _) => Kernel::Sse2,
         };
+    }
+    /// Chooses the neighbour search's grid (to compare them: both give the same bits).
+    pub fn set_cell_index(&mut self, c: CellIndex) {
+        self.cells = c;
     }
     /// Wall seconds spent so far in (neighbour rebuilds, pair passes, body passes).
     pub fn pass_seconds(&self) -> [f64; 3] {

@@ -15,7 +15,7 @@ pub mod snapshot;
 pub mod vtk;
 
 pub use engine::{
-    simulate, simulate_until, simulate_watched, BodyState, Clock, Kernel, SimError, SimResult,
+    simulate, simulate_until, simulate_watched, BodyState, CellIndex, Clock, Kernel, SimError, SimResult,
     Simulation, Stats,
 };
 pub use scene::{

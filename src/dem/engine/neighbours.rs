@@ -60,10 +60,6 @@ impl Simulation {
             h *= 1.5;
             dims = dims_for(h);
         }
-        let cell_of = |p: &[f64; 4]| -> usize {
-            let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1));
-            (c[2] * dims[1] + c[1]) * dims[0] + c[0]
-        };
         // Periodic spatial sort of bodies along a Morton (Z-order) curve of the cells:
         // cache-friendly, and contiguous index ranges (the neighbour blocks) are compact
         // regions, so few pairs cross blocks.
@@ -84,21 +80,60 @@ impl Simulation {
                 None => sorted,
             });
         }
-        let ncell = dims[0] * dims[1] * dims[2];
-        let mut cstart = vec![0u32; ncell + 1];
-        let cells: Vec<usize> = self.sph.pos_r.iter().map(cell_of).collect();
-        for &c in &cells {
-            cstart[c + 1] += 1;
-        }
-        for k in 0..ncell {
-            cstart[k + 1] += cstart[k];
-        }
-        let mut fill = cstart.clone();
-        let mut citems = vec![0u32; ns];
-        for (s, &c) in cells.iter().enumerate() {
-            citems[fill[c] as usize] = s as u32;
-            fill[c] += 1;
-        }
+        // The search grid. Its cells keep the nominal size whatever the spheres' box: a
+        // dense table of cells when the box holds at most `cap` of them (then h is that
+        // size, as above), else the occupied cells only, as sorted keys. A particle far
+        // from the rest (a rod rolled across the table) so no longer coarsens the cells of
+        // the bulk, which made every sphere scan thousands. The candidates found are the
+        // same either way (each is tested by its distance), so the pair list, hence every
+        // result, does not depend on the choice; only the Morton sort above uses `h`.
+        let sparse = match self.cells {
+            CellIndex::Auto => h > self.cell,
+            CellIndex::Dense => false,
+            CellIndex::Sparse => true,
+        };
+        let (h, dims) = if sparse {
+            let d = dims_for(self.cell);
+            if (d[0] as f64) * (d[1] as f64) * (d[2] as f64) < 1e30 {
+                (self.cell, d)
+            } else {
+                (h, dims) // a box beyond any key: the coarse dense grid
+            }
+        } else {
+            (h, dims)
+        };
+        let sparse = sparse && h == self.cell;
+        let key_of = |p: &[f64; 4]| -> u128 {
+            let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1) as u128);
+            (c[2] * dims[1] as u128 + c[1]) * dims[0] as u128 + c[0]
+        };
+        let (citems, index) = if sparse {
+            let mut keyed: Vec<(u128, u32)> = (0..ns)
+                .map(|s| (key_of(&self.sph.pos_r[s]), s as u32))
+                .collect();
+            keyed.sort_unstable();
+            let (keys, items): (Vec<u128>, Vec<u32>) = keyed.into_iter().unzip();
+            (items, Cells::Sparse(keys))
+        } else {
+            let ncell = dims[0] * dims[1] * dims[2];
+            let mut cstart = vec![0u32; ncell + 1];
+            let cells: Vec<usize> = self.sph.pos_r.iter().map(|p| key_of(p) as usize).collect();
+            for &c in &cells {
+                cstart[c + 1] += 1;
+            }
+            for k in 0..ncell {
+                cstart[k + 1] += cstart[k];
+            }
+            let mut fill = cstart.clone();
+            let mut citems = vec![0u32; ns];
+            for (s, &c) in cells.iter().enumerate() {
+                citems[fill[c] as usize] = s as u32;
+                fill[c] += 1;
+            }
+            (citems, Cells::Dense(cstart))
+        };
+        let index = &index;
+        let citems = &citems;
         // Each sphere's skin covers what it travels in about SKIN_STEPS steps at its
         // present speed, within [the scene's skin, SKIN_CAP_RADII · r_max]: a pair is a
         // candidate within r_i + r_j + (s_i + s_j)/2, and the lists are rebuilt when any
@@ -132,11 +167,8 @@ impl Simulation {
                 .map(|d| (((a[d] + reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
             for cz in c0[2]..=c1[2] {
                 for cy in c0[1]..=c1[1] {
-                    let row = (cz * dims[1] + cy) * dims[0];
-                    let (s0, s1) = (
-                        cstart[row + c0[0]] as usize,
-                        cstart[row + c1[0] + 1] as usize,
-                    );
+                    let row = (cz as u128 * dims[1] as u128 + cy as u128) * dims[0] as u128;
+                    let (s0, s1) = index.span(row + c0[0] as u128, row + c1[0] as u128);
                     for &j in &citems[s0..s1] {
                         let j = j as usize;
                         if j <= i || sbody[j] == sbody[i] {
@@ -465,5 +497,36 @@ mod tests {
         assert_eq!(morton3(0, 0, 1), 4);
         assert_eq!(morton3(3, 0, 0), 9);
         assert_eq!(morton3(0x1f_ffff, 0x1f_ffff, 0x1f_ffff), (1u64 << 63) - 1);
+    }
+}
+
+/// Which search grid a rebuild uses (the results are the same bits with either).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CellIndex {
+    /// A dense table when the nominal cells fit the cap, else the occupied cells' keys.
+    Auto,
+    /// Always a dense table (its cells coarsened until they fit the cap).
+    Dense,
+    /// Always the occupied cells' keys, at the nominal size.
+    Sparse,
+}
+
+/// The spheres of a search grid, by cell: the first sphere of each cell (dense), or each
+/// sphere's cell key in sorted order (sparse).
+enum Cells {
+    Dense(Vec<u32>),
+    Sparse(Vec<u128>),
+}
+
+impl Cells {
+    /// The range of the sorted spheres in cells `first ..= last` of one row.
+    fn span(&self, first: u128, last: u128) -> (usize, usize) {
+        match self {
+            Cells::Dense(start) => (start[first as usize] as usize, start[last as usize + 1] as usize),
+            Cells::Sparse(keys) => (
+                keys.partition_point(|k| *k < first),
+                keys.partition_point(|k| *k <= last),
+            ),
+        }
     }
 }
