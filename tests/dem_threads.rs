@@ -10,8 +10,10 @@
 use calib::cli::bench::{pour_scene, rods_scene};
 use calib::dem::geometry::{Mesh, Motion, Vec3};
 use calib::dem::{
-    FactoryItem, Kernel, Rolling, RunOptions, Scene, Shape, Simulation, Template, WallSpec,
+    FactoryItem, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation, Template,
+    WallSpec,
 };
+use nalgebra::UnitQuaternion;
 use std::sync::Arc;
 
 /// Bits of every sphere centre, body velocity and spin, and the kinetic energy, after
@@ -138,4 +140,42 @@ fn mixed_feed_in_moving_tube_is_thread_independent() {
     });
     s.run.block_spheres = 200;
     same_on_1_and_2_threads("mixed feed, moving tube", &s, 6000);
+}
+
+/// Rods spinning so fast that the quaternion exponential halves its angle (ω dt / 2 >
+/// 1/8): the body lanes hand such a run of four to the scalar code, before writing
+/// anything; the slow rods around them stay in lanes, and a sphere breaks the runs. Every
+/// kernel must give the scalar kernel's bits (the rods fall apart, without contacts).
+#[test]
+fn fast_spinning_rods_are_kernel_independent() {
+    let mut s = rods_scene(5000, 3.0, 1.0);
+    s.factories.clear();
+    s.templates.push(Template {
+        name: "s".into(),
+        material: 0,
+        shape: Shape::Sphere { radius: 6e-4 },
+    });
+    for k in 0..14 {
+        let fast = k % 5 == 2;
+        let w = if fast {
+            [3.0e4, 4.0e3, -7.0e3]
+        } else {
+            [40.0 * k as f64, -20.0, 5.0]
+        };
+        s.particles.push(PlacedParticle {
+            template: usize::from(k == 9),
+            position: [0.0, 0.0, 0.01 + 0.008 * k as f64],
+            orientation: UnitQuaternion::from_euler_angles(0.3 * k as f64, 0.7, 1.1 * k as f64),
+            velocity: [0.0; 3],
+            angular_velocity: w,
+        });
+    }
+    let (a, _) = state(&s, 300, 1, Kernel::Scalar);
+    for (threads, kernel) in [(1, Kernel::Sse2), (2, Kernel::Avx)] {
+        let (b, _) = state(&s, 300, threads, kernel);
+        assert!(
+            a == b,
+            "spinning rods: scalar vs {threads} threads {kernel:?}"
+        );
+    }
 }

@@ -12,6 +12,7 @@
 //! Reductions are maxima only, and sums run in a fixed order, so results are bit-identical
 //! for any thread count (the 1-thread path runs the same chunk kernels in a plain loop).
 
+mod body_lanes;
 mod insert;
 mod kernels;
 mod lanes;
@@ -1219,6 +1220,7 @@ impl Simulation {
             wall_mask: &self.sph.wall_mask,
             walls: &self.walls,
             wall_now: &self.wall_now,
+            kernel: self.kernel,
         };
         let merge = |a: BodyReport, b: BodyReport| BodyReport {
             moved: a.moved || b.moved,

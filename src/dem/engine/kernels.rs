@@ -318,6 +318,8 @@ pub(super) struct BodyCtx<'a> {
     pub(super) wall_mask: &'a [u64],
     pub(super) walls: &'a [WallSpec],
     pub(super) wall_now: &'a [WallNow],
+    /// Scalar: the reference body pass; a vector kernel: like bodies in lanes.
+    pub(super) kernel: Kernel,
 }
 
 pub(super) struct BodyChunk<'a> {
@@ -367,110 +369,185 @@ fn gather(ctx: &BodyCtx, s: usize, mut fs: [f64; 3], mut ts: [f64; 3]) -> ([f64;
     (fs, ts)
 }
 
+/// The body pass over a chunk: the scalar reference (`Kernel::Scalar`), or with runs of
+/// four like bodies integrated in lanes (`body_lanes.rs`; the same bits).
 pub(super) fn body_kernel(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
-    let mut rep = BodyReport::default();
-    // Writes sphere `s`'s new centre, velocity and spin; notes whether it moved more than
-    // half its skin since the rebuild.
-    macro_rules! place {
-        ($s:expr, $x:expr, $v:expr, $w:expr) => {{
-            let (s, x, v, w): (usize, Vec3, Vec3, Vec3) = ($s, $x, $v, $w);
-            let ls = s - c.s0;
-            let radius = c.pos_r[ls][3];
-            c.pos_r[ls] = [x.x, x.y, x.z, radius];
-            c.vel[ls] = v.into();
-            c.omega[ls] = w.into();
-            let xb = ctx.at_build[s];
-            let d2 = (x.x - xb[0]).powi(2) + (x.y - xb[1]).powi(2) + (x.z - xb[2]).powi(2);
-            let half = 0.5 * ctx.skin[s];
-            // d2 > half² exactly when d2 / half² > 1 in floating point (positive finite).
-            rep.moved |= d2 > half * half;
-        }};
+    match ctx.kernel {
+        Kernel::Scalar => body_scalar(ctx, c),
+        v => super::body_lanes::body_kernel_lanes(v, ctx, c),
     }
+}
+
+/// The sphere state of a chunk that the body pass reads and writes (all but the bodies).
+pub(super) struct ChunkSpheres<'a> {
+    pub(super) pos_r: &'a mut [[f64; 4]],
+    pub(super) vel: &'a mut [[f64; 3]],
+    pub(super) omega: &'a mut [[f64; 3]],
+    pub(super) acc: &'a mut [[f64; 6]],
+    pub(super) s0: usize,
+}
+
+impl<'a> BodyChunk<'a> {
+    pub(super) fn split(self) -> (&'a mut [Body], ChunkSpheres<'a>, usize) {
+        (
+            self.bodies,
+            ChunkSpheres {
+                pos_r: self.pos_r,
+                vel: self.vel,
+                omega: self.omega,
+                acc: self.acc,
+                s0: self.s0,
+            },
+            self.b0,
+        )
+    }
+}
+
+/// Total force and torque on `body` (about its centre): gravity, its spheres' contact
+/// sums (intra-block ones taken from `acc`, cross-block ones gathered), their wall
+/// contacts, and the spheres' lever arms.
+#[inline(always)]
+pub(super) fn body_forces(
+    ctx: &BodyCtx,
+    cs: &mut ChunkSpheres,
+    body: &mut Body,
+    wc: &mut Vec<WallContact>,
+) -> (Vec3, Vec3) {
+    let point = matches!(body.rot, Rot::Point);
+    let mut f = ctx.p.gravity * body.mass;
+    let mut t = Vec3::zeros();
+    // The body's wall contacts act in parallel on its mass (a clump lying on a floor,
+    // or on a container cap that coincides with a table plane): each is damped with
+    // m/N, N the wall contacts held from the last step (see `pair_pass`).
+    let mut wall_m_eff = None;
+    for s in body.first as usize..(body.first + body.count) as usize {
+        let ls = s - cs.s0;
+        // Intra-block pairs were summed in pair order by the pair pass; add the
+        // cross-block pairs in pair order (those where s is j have i < s, so they come
+        // first). The order depends on the blocks only, never on the threads.
+        let a = std::mem::take(&mut cs.acc[ls]);
+        let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
+        let mask = ctx.wall_mask[s];
+        if mask != 0 && !ctx.walls.is_empty() {
+            // Only `wall_forces` changes `body.walls`: computed at its first call, this
+            // is the count from the last step.
+            let wall_m_eff =
+                *wall_m_eff.get_or_insert_with(|| body.mass / body.walls.len().max(1) as f64);
+            wall_forces(
+                ctx,
+                body,
+                s,
+                (cs.pos_r[ls], cs.vel[ls], cs.omega[ls]),
+                mask,
+                wall_m_eff,
+                wc,
+                &mut fs,
+                &mut ts,
+            );
+        }
+        let fsv = Vec3::from(fs);
+        f += fsv;
+        t += Vec3::from(ts);
+        if !point {
+            let p = cs.pos_r[ls];
+            let r = Vec3::new(p[0], p[1], p[2]) - body.x;
+            t += r.cross(&fsv);
+        }
+    }
+    (f, t)
+}
+
+/// Writes sphere `s`'s new centre, velocity and spin; returns whether it moved more than
+/// half its skin since the rebuild.
+#[inline(always)]
+pub(super) fn place(
+    ctx: &BodyCtx,
+    cs: &mut ChunkSpheres,
+    s: usize,
+    x: [f64; 3],
+    v: [f64; 3],
+    w: [f64; 3],
+) -> bool {
+    let ls = s - cs.s0;
+    let radius = cs.pos_r[ls][3];
+    cs.pos_r[ls] = [x[0], x[1], x[2], radius];
+    cs.vel[ls] = v;
+    cs.omega[ls] = w;
+    let xb = ctx.at_build[s];
+    let d2 = (x[0] - xb[0]).powi(2) + (x[1] - xb[1]).powi(2) + (x[2] - xb[2]).powi(2);
+    let half = 0.5 * ctx.skin[s];
+    // d2 > half² exactly when d2 / half² > 1 in floating point (positive finite).
+    d2 > half * half
+}
+
+/// Notes body `bidx`'s state in the report (bodies in index order: the first bad one and
+/// the first fastest are kept).
+#[inline(always)]
+pub(super) fn note(rep: &mut BodyReport, bidx: usize, ok: bool, sp2: f64) {
+    if !ok && rep.bad.is_none() {
+        rep.bad = Some((
+            bidx,
+            "non-finite position, velocity or angular momentum".to_string(),
+        ));
+    }
+    if sp2 > rep.speed2 {
+        rep.speed2 = sp2;
+        rep.fast = bidx;
+    }
+}
+
+/// Integrates one body (leapfrog) under force `f` and torque `t` and places its spheres.
+#[inline(always)]
+pub(super) fn body_one(
+    ctx: &BodyCtx,
+    cs: &mut ChunkSpheres,
+    body: &mut Body,
+    bidx: usize,
+    (f, t): (Vec3, Vec3),
+    rep: &mut BodyReport,
+) {
     let dt = ctx.p.dt;
-    let mut wc: Vec<WallContact> = Vec::new();
-    let first_body_sphere = c.s0;
-    for (kb, body) in c.bodies.iter_mut().enumerate() {
-        let bidx = c.b0 + kb;
-        let point = matches!(body.rot, Rot::Point);
-        let mut f = ctx.p.gravity * body.mass;
-        let mut t = Vec3::zeros();
-        // The body's wall contacts act in parallel on its mass (a clump lying on a floor,
-        // or on a container cap that coincides with a table plane): each is damped with
-        // m/N, N the wall contacts held from the last step (see `pair_pass`).
-        let mut wall_m_eff = None;
+    let point = matches!(body.rot, Rot::Point);
+    body.v += f * body.dt_m;
+    body.x += body.v * dt;
+    body.l += t * dt;
+    let sp2 = body.v.norm_squared();
+    // NaN and ±∞ propagate through the sum: one test instead of nine.
+    let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
+    // Spheres follow. The contact law sees velocities extrapolated to the next force
+    // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
+    // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
+    let vp = body.v + f * body.half_dt_m;
+    if point {
+        // One sphere at the centre: no rotation matrix (`turn` would return the
+        // identity; reading it back from memory stalled the store forwarding).
+        body.w = body.l * body.inv_inertia.x;
+        let wp = (body.l + t * (0.5 * dt)) * body.inv_inertia.x;
+        let s = body.first as usize;
+        rep.moved |= place(ctx, cs, s, body.x.into(), vp.into(), wp.into());
+    } else {
+        let m = turn(body, dt);
+        let wp = match body.rot {
+            Rot::Point | Rot::Iso => (body.l + t * (0.5 * dt)) * body.inv_inertia.x,
+            _ => body.w + inv_inertia_world(body, &m, &(t * (0.5 * dt))),
+        };
         for s in body.first as usize..(body.first + body.count) as usize {
-            let ls = s - first_body_sphere;
-            // Intra-block pairs were summed in pair order by the pair pass; add the
-            // cross-block pairs in pair order (those where s is j have i < s, so they come
-            // first). The order depends on the blocks only, never on the threads.
-            let a = std::mem::take(&mut c.acc[ls]);
-            let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
-            let mask = ctx.wall_mask[s];
-            if mask != 0 && !ctx.walls.is_empty() {
-                // Only `wall_forces` changes `body.walls`: computed at its first call, this
-                // is the count from the last step.
-                let wall_m_eff =
-                    *wall_m_eff.get_or_insert_with(|| body.mass / body.walls.len().max(1) as f64);
-                wall_forces(
-                    ctx,
-                    body,
-                    s,
-                    (c.pos_r[ls], c.vel[ls], c.omega[ls]),
-                    mask,
-                    wall_m_eff,
-                    &mut wc,
-                    &mut fs,
-                    &mut ts,
-                );
-            }
-            let fsv = Vec3::from(fs);
-            f += fsv;
-            t += Vec3::from(ts);
-            if !point {
-                let p = c.pos_r[ls];
-                let r = Vec3::new(p[0], p[1], p[2]) - body.x;
-                t += r.cross(&fsv);
-            }
+            let r = m * Vec3::from(ctx.offset[s]);
+            let (x, v) = (body.x + r, vp + wp.cross(&r));
+            rep.moved |= place(ctx, cs, s, x.into(), v.into(), wp.into());
         }
-        // Integrate (leapfrog).
-        body.v += f * body.dt_m;
-        body.x += body.v * dt;
-        body.l += t * dt;
-        let sp2 = body.v.norm_squared();
-        // NaN and ±∞ propagate through the sum: one test instead of nine.
-        let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
-        // Spheres follow. The contact law sees velocities extrapolated to the next force
-        // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
-        // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
-        let vp = body.v + f * body.half_dt_m;
-        if point {
-            // One sphere at the centre: no rotation matrix (`turn` would return the
-            // identity; reading it back from memory stalled the store forwarding).
-            body.w = body.l * body.inv_inertia.x;
-            let wp = (body.l + t * (0.5 * dt)) * body.inv_inertia.x;
-            let s = body.first as usize;
-            place!(s, body.x, vp, wp);
-        } else {
-            let m = turn(body, dt);
-            let wp = match body.rot {
-                Rot::Point | Rot::Iso => (body.l + t * (0.5 * dt)) * body.inv_inertia.x,
-                _ => body.w + inv_inertia_world(body, &m, &(t * (0.5 * dt))),
-            };
-            for s in body.first as usize..(body.first + body.count) as usize {
-                let r = m * Vec3::from(ctx.offset[s]);
-                place!(s, body.x + r, vp + wp.cross(&r), wp);
-            }
-        }
-        if !ok && rep.bad.is_none() {
-            rep.bad = Some((
-                bidx,
-                "non-finite position, velocity or angular momentum".to_string(),
-            ));
-        }
-        if sp2 > rep.speed2 {
-            rep.speed2 = sp2;
-            rep.fast = bidx;
-        }
+    }
+    note(rep, bidx, ok, sp2);
+}
+
+/// The scalar body pass (the reference).
+fn body_scalar(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
+    let mut rep = BodyReport::default();
+    let mut wc: Vec<WallContact> = Vec::new();
+    let (bodies, mut cs, b0) = c.split();
+    for (kb, body) in bodies.iter_mut().enumerate() {
+        let ft = body_forces(ctx, &mut cs, body, &mut wc);
+        body_one(ctx, &mut cs, body, b0 + kb, ft, &mut rep);
     }
     rep
 }

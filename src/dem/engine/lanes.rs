@@ -48,10 +48,10 @@ impl Kernel {
 
 /// Listed pairs per run of the contact test.
 const RUN: usize = 256;
-const W: usize = 4;
+pub(super) const W: usize = 4;
 
 #[derive(Clone, Copy, Debug, Default)]
-struct F4([f64; W]);
+pub(super) struct F4(pub(super) [f64; W]);
 
 macro_rules! lane_op {
     ($tr:ident, $f:ident, $op:tt) => {
@@ -83,7 +83,7 @@ impl Neg for F4 {
 
 impl F4 {
     #[inline(always)]
-    fn splat(x: f64) -> F4 {
+    pub(super) fn splat(x: f64) -> F4 {
         F4([x; W])
     }
     #[inline(always)]
@@ -92,7 +92,7 @@ impl F4 {
     }
     /// Lanes where self > o.
     #[inline(always)]
-    fn gt(self, o: F4) -> [bool; W] {
+    pub(super) fn gt(self, o: F4) -> [bool; W] {
         std::array::from_fn(|l| self.0[l] > o.0[l])
     }
     /// `max(self, 0)` for lanes that are never −0 or NaN where it matters (the scalar law's
@@ -113,15 +113,15 @@ fn sel(m: [bool; W], a: F4, b: F4) -> F4 {
     F4(r)
 }
 
-type V3 = [F4; 3];
+pub(super) type V3 = [F4; 3];
 
 #[inline(always)]
-fn dot(a: &V3, b: &V3) -> F4 {
+pub(super) fn dot(a: &V3, b: &V3) -> F4 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 #[inline(always)]
-fn cross(a: &V3, b: &V3) -> V3 {
+pub(super) fn cross(a: &V3, b: &V3) -> V3 {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
