@@ -907,6 +907,7 @@ impl Simulation {
         let grouped = self.pairs.group_count.len() < self.pairs.group.len();
         let ctx = PairCtx {
             grouped,
+            exclusive: self.threads == 1,
             group: &self.pairs.group,
             group_count: &self.pairs.group_count,
             group_next: &self.pairs.group_next,
@@ -1056,9 +1057,10 @@ impl Simulation {
                 .pairs
                 .group_count
                 .iter_mut()
-                .zip(&self.pairs.group_next)
+                .zip(self.pairs.group_next.iter_mut())
             {
-                *c = n.swap(0, Ordering::Relaxed);
+                // Exclusive access here: plain loads and stores, not a locked swap per group.
+                *c = std::mem::take(n.get_mut());
             }
         }
         if worst.1 != usize::MAX {
@@ -1165,6 +1167,11 @@ impl Simulation {
         };
         let mut cuts: Vec<(usize, usize, usize, usize)> = Vec::new();
         for blk in &self.pairs.blocks {
+            if self.threads == 1 {
+                // One thread: the blocks whole (the same cut as the loop below gives).
+                cuts.push((blk.b0, blk.b1, blk.s0, blk.s1));
+                continue;
+            }
             let (mut b0, mut s0) = (blk.b0, blk.s0);
             for b in blk.b0..blk.b1 {
                 let end = self.bodies[b].first as usize + self.bodies[b].count as usize;

@@ -46,6 +46,9 @@ unsafe fn bodies_avx(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
 }
 
 /// The axis of a run of four axisymmetric bodies with the same axis and sphere count.
+/// (Runs of one-sphere bodies stay scalar: their update is a few operations, and in
+/// lanes it cost more in gathers than it saved, 1.39 s of CPU against 1.35 s for the
+/// 2 000-sphere pour.)
 #[inline(always)]
 fn run_axis(q: &[Body; W]) -> Option<usize> {
     let Rot::Axi { axis, .. } = q[0].rot else {
@@ -167,6 +170,62 @@ fn exp_small(v: &V3) -> Option<[F4; 4]> {
     Some([s * h[0], s * h[1], s * h[2], c])
 }
 
+/// The leapfrog of four bodies under `ft`, their forces and torques: new v, x, L, the
+/// velocity at the force time, the torque lanes, |v|² and the sum whose finiteness is
+/// checked — the scalar `body_one`'s operations.
+#[inline(always)]
+fn leapfrog(ctx: &BodyCtx, quad: &[Body; W], ft: &[(Vec3, Vec3); W]) -> [V3; 6] {
+    let dt = F4::splat(ctx.p.dt);
+    let f: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|l| ft[l].0[c])));
+    let t: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|l| ft[l].1[c])));
+    let v = add_scaled(&lanes3(quad, |b| b.v), &f, lanes(quad, |b| b.dt_m));
+    let x = add_scaled(&lanes3(quad, |b| b.x), &v, dt);
+    let l = add_scaled(&lanes3(quad, |b| b.l), &t, dt);
+    let vp = add_scaled(&v, &f, lanes(quad, |b| b.half_dt_m));
+    let zero = F4::splat(0.0);
+    let sp2 = zero + dot(&v, &v);
+    let sum = |u: &V3| ((zero + u[0]) + u[1]) + u[2];
+    let total = sum(&x) + sum(&v) + sum(&l);
+    [v, x, l, vp, t, [sp2, total, zero]]
+}
+
+/// Writes the bodies' new v, x, L and ω.
+#[inline(always)]
+fn store(quad: &mut [Body; W], v: &V3, x: &V3, l: &V3, w: &V3) {
+    let at = |u: &V3, ln: usize| Vec3::new(u[0].0[ln], u[1].0[ln], u[2].0[ln]);
+    for (ln, b) in quad.iter_mut().enumerate() {
+        b.v = at(v, ln);
+        b.x = at(x, ln);
+        b.l = at(l, ln);
+        b.w = at(w, ln);
+    }
+}
+
+/// Writes sphere lanes `s`: centres `x`, velocities `v`, spins `w`; notes in `rep`
+/// whether any moved more than half its skin since the rebuild (the scalar `place`).
+#[inline(always)]
+fn place4(
+    ctx: &BodyCtx,
+    cs: &mut super::kernels::ChunkSpheres,
+    s: &[usize; W],
+    (x, v, w): (&V3, &V3, &V3),
+    rep: &mut BodyReport,
+) {
+    let xb: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|ln| ctx.at_build[s[ln]][c])));
+    let e = [x[0] - xb[0], x[1] - xb[1], x[2] - xb[2]];
+    let d2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+    let hs = F4::splat(0.5) * F4(std::array::from_fn(|ln| ctx.skin[s[ln]]));
+    let moved = d2.gt(hs * hs);
+    for ln in 0..W {
+        let ls = s[ln] - cs.s0;
+        let radius = cs.pos_r[ls][3];
+        cs.pos_r[ls] = [x[0].0[ln], x[1].0[ln], x[2].0[ln], radius];
+        cs.vel[ls] = [v[0].0[ln], v[1].0[ln], v[2].0[ln]];
+        cs.omega[ls] = [w[0].0[ln], w[1].0[ln], w[2].0[ln]];
+        rep.moved |= moved[ln];
+    }
+}
+
 /// Four axisymmetric bodies of axis `U` under their forces and torques `ft`: the scalar
 /// `body_one` (leapfrog, `turn`'s `Rot::Axi` branch, `inv_inertia_world`, the spheres'
 /// placement) in lanes. Returns false, having written nothing, where a body turns too
@@ -193,12 +252,7 @@ fn axi_quad<const U: usize>(
     };
     let inv_t = lanes(quad, |b| axi(b, true));
     let d = lanes(quad, |b| axi(b, false));
-    let f: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|l| ft[l].0[c])));
-    let t: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|l| ft[l].1[c])));
-    // Leapfrog.
-    let v = add_scaled(&lanes3(quad, |b| b.v), &f, lanes(quad, |b| b.dt_m));
-    let x = add_scaled(&lanes3(quad, |b| b.x), &v, dt);
-    let l = add_scaled(&lanes3(quad, |b| b.l), &t, dt);
+    let [v, x, l, vp, t, [sp2, total, _]] = leapfrog(ctx, quad, ft);
     // turn: the axis before, the spin about it, the turn about L.
     let q0: [F4; 4] = std::array::from_fn(|c| lanes(quad, |b| b.q.coords[c]));
     let a0 = column::<U>(&rotation(&q0));
@@ -234,21 +288,13 @@ fn axi_quad<const U: usize>(
         w[1] + (tt[1] * inv_t + a[1] * dt2),
         w[2] + (tt[2] * inv_t + a[2] * dt2),
     ];
-    let vp = add_scaled(&v, &f, lanes(quad, |b| b.half_dt_m));
-    let sp2 = zero + dot(&v, &v);
-    let sum = |u: &V3| ((zero + u[0]) + u[1]) + u[2];
-    let total = sum(&x) + sum(&v) + sum(&l);
+    store(quad, &v, &x, &l, &w);
     for (ln, b) in quad.iter_mut().enumerate() {
-        b.v = Vec3::new(v[0].0[ln], v[1].0[ln], v[2].0[ln]);
-        b.x = Vec3::new(x[0].0[ln], x[1].0[ln], x[2].0[ln]);
-        b.l = Vec3::new(l[0].0[ln], l[1].0[ln], l[2].0[ln]);
-        b.w = Vec3::new(w[0].0[ln], w[1].0[ln], w[2].0[ln]);
         b.q = UnitQuaternion::new_unchecked(Quaternion::from(Vector4::new(
             q[0].0[ln], q[1].0[ln], q[2].0[ln], q[3].0[ln],
         )));
     }
     // The spheres, the p-th of each body together: r = M o, x + r, v + ω × r, ω.
-    let half = F4::splat(0.5);
     for p in 0..quad[0].count as usize {
         let s: [usize; W] = std::array::from_fn(|ln| quad[ln].first as usize + p);
         let o: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|ln| ctx.offset[s[ln]][c])));
@@ -256,19 +302,7 @@ fn axi_quad<const U: usize>(
         let xs = [x[0] + r[0], x[1] + r[1], x[2] + r[2]];
         let wr = cross(&wp, &r);
         let vs = [vp[0] + wr[0], vp[1] + wr[1], vp[2] + wr[2]];
-        let xb: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|ln| ctx.at_build[s[ln]][c])));
-        let e = [xs[0] - xb[0], xs[1] - xb[1], xs[2] - xb[2]];
-        let d2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
-        let hs = half * F4(std::array::from_fn(|ln| ctx.skin[s[ln]]));
-        let moved = d2.gt(hs * hs);
-        for ln in 0..W {
-            let ls = s[ln] - cs.s0;
-            let radius = cs.pos_r[ls][3];
-            cs.pos_r[ls] = [xs[0].0[ln], xs[1].0[ln], xs[2].0[ln], radius];
-            cs.vel[ls] = [vs[0].0[ln], vs[1].0[ln], vs[2].0[ln]];
-            cs.omega[ls] = [wp[0].0[ln], wp[1].0[ln], wp[2].0[ln]];
-            rep.moved |= moved[ln];
-        }
+        place4(ctx, cs, &s, (&xs, &vs, &wp), rep);
     }
     for ln in 0..W {
         note(rep, bidx + ln, total.0[ln].is_finite(), sp2.0[ln]);

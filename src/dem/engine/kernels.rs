@@ -24,6 +24,8 @@ pub(super) struct PairCtx<'a> {
     pub(super) consts: &'a [[f64; 2]],
     /// Whether any two listed pairs share a body pair (else `gcount` is not maintained).
     pub(super) grouped: bool,
+    /// One thread runs the pass's tasks in turn: the group counts need no locked add.
+    pub(super) exclusive: bool,
     pub(super) group: &'a [u32],
     pub(super) group_count: &'a [u32],
     pub(super) group_next: &'a [AtomicU32],
@@ -297,7 +299,13 @@ impl PairCtx<'_> {
     #[inline(always)]
     pub(super) fn count_group(&self, kk: usize) {
         if self.grouped {
-            self.group_next[self.group[kk] as usize].fetch_add(1, Ordering::Relaxed);
+            let g = &self.group_next[self.group[kk] as usize];
+            if self.exclusive {
+                // The same count, by a plain load and store (nothing runs beside it).
+                g.store(g.load(Ordering::Relaxed) + 1, Ordering::Relaxed);
+            } else {
+                g.fetch_add(1, Ordering::Relaxed);
+            }
         }
     }
 }
