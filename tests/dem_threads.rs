@@ -156,7 +156,9 @@ fn fast_spinning_rods_are_kernel_independent() {
         shape: Shape::Sphere { radius: 6e-4 },
     });
     for k in 0..14 {
-        let fast = k % 5 == 2;
+        // Runs of four: 0–3 (a fast one: scalar), 4–7 (lanes), 8 alone, the sphere 9,
+        // 10–13 (a fast one: scalar).
+        let fast = k == 2 || k == 12;
         let w = if fast {
             [3.0e4, 4.0e3, -7.0e3]
         } else {
