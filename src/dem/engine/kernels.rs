@@ -561,6 +561,7 @@ fn body_scalar(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
 }
 
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn wall_forces(
     ctx: &BodyCtx,
     body: &mut Body,

@@ -122,16 +122,9 @@ impl Simulation {
         let reach_extra = self.r_max + 0.5 * s_max + gap;
         let pr = &self.sph.pos_r;
         let sbody = &self.sph.body;
-        // The spheres' centres and radii, skins and bodies in cell order, so that the search
-        // reads each cell's spheres in sequence (copies: the same values, the same
-        // candidates).
-        let cpr: Vec<[f64; 4]> = citems.iter().map(|&s| pr[s as usize]).collect();
-        let cskin: Vec<f64> = citems.iter().map(|&s| sskin[s as usize]).collect();
-        let cbody: Vec<u32> = citems.iter().map(|&s| sbody[s as usize]).collect();
         // The candidates j > i of sphere i (another body, within the cut), in any order.
         let near = |i: usize, out: &mut Vec<u32>| {
             let a = pr[i];
-            let (si, bi) = (sskin[i], sbody[i]);
             let reach = a[3] + 0.5 * sskin[i] + reach_extra;
             let c0 = [0, 1, 2]
                 .map(|d| (((a[d] - reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
@@ -144,14 +137,14 @@ impl Simulation {
                         cstart[row + c0[0]] as usize,
                         cstart[row + c1[0] + 1] as usize,
                     );
-                    for q in s0..s1 {
-                        let j = citems[q] as usize;
-                        if j <= i || cbody[q] == bi {
+                    for &j in &citems[s0..s1] {
+                        let j = j as usize;
+                        if j <= i || sbody[j] == sbody[i] {
                             continue;
                         }
-                        let b = cpr[q];
+                        let b = pr[j];
                         let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-                        let cut = a[3] + b[3] + 0.5 * (si + cskin[q]) + gap;
+                        let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
                         if dx * dx + dy * dy + dz * dz < cut * cut {
                             out.push(j as u32);
                         }
