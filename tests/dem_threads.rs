@@ -10,7 +10,7 @@
 use calib::cli::bench::{pour_scene, rods_scene};
 use calib::dem::geometry::{Mesh, Motion, Vec3};
 use calib::dem::{
-    FactoryItem, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation, Template,
+    CellIndex, FactoryItem, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation, Template,
     WallSpec,
 };
 use nalgebra::UnitQuaternion;
@@ -24,6 +24,16 @@ fn state(
     threads: usize,
     kernel: Kernel,
 ) -> (Vec<u64>, (usize, usize, usize)) {
+    state_with(scene, steps, threads, kernel, CellIndex::Auto)
+}
+
+fn state_with(
+    scene: &Scene,
+    steps: u64,
+    threads: usize,
+    kernel: Kernel,
+    cells: CellIndex,
+) -> (Vec<u64>, (usize, usize, usize)) {
     let opts = RunOptions {
         threads,
         seed: 3,
@@ -31,6 +41,7 @@ fn state(
     };
     let mut sim = Simulation::new(scene, &opts).unwrap();
     sim.set_kernel(kernel);
+    sim.set_cell_index(cells);
     if cfg!(target_arch = "x86_64") && kernel != Kernel::Avx {
         assert_eq!(sim.kernel(), kernel, "the kernel asked for runs");
     }
@@ -179,5 +190,33 @@ fn fast_spinning_rods_are_kernel_independent() {
             a == b,
             "spinning rods: scalar vs {threads} threads {kernel:?}"
         );
+    }
+}
+
+/// A sphere 3 m above the pour (as one rolled away across a table): its box is too big for a
+/// dense table of nominal cells, so the search keeps the occupied cells as keys instead of
+/// coarsening them. Both grids find the same candidates, so the bits are the same as with
+/// the dense (coarsened) table, on one thread and two.
+#[test]
+fn a_far_particle_changes_the_search_grid_not_the_results() {
+    let mut s = pour_scene(2000, 3.0, 1.0);
+    s.run.block_spheres = 500;
+    s.particles.push(PlacedParticle {
+        template: 0,
+        position: [0.0, 0.0, 3.0],
+        orientation: UnitQuaternion::identity(),
+        velocity: [0.0, 0.0, 0.5],
+        angular_velocity: [0.0; 3],
+    });
+    let (a, pa) = state_with(&s, 1500, 1, Kernel::Scalar, CellIndex::Dense);
+    assert!(pa.1 > 0, "contacts wanted: {pa:?}");
+    for (threads, cells) in [
+        (1, CellIndex::Sparse),
+        (1, CellIndex::Auto),
+        (2, CellIndex::Sparse),
+    ] {
+        let (b, pb) = state_with(&s, 1500, threads, Kernel::Scalar, cells);
+        assert_eq!(pa, pb, "pair counts differ ({threads} threads, {cells:?})");
+        assert!(a == b, "states differ: dense vs {cells:?} on {threads} threads");
     }
 }
