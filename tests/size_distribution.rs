@@ -133,3 +133,51 @@ fn truncated_normal_and_rayleigh_step_of_the_smallest() {
     let (a, b) = (sim.rayleigh_time_step(), sim1.rayleigh_time_step());
     assert!((a - b).abs() <= 1e-12 * b, "{a} vs {b}");
 }
+
+/// A factory region too small for its feed rate: examples/pedestal.calib's first pour zone
+/// (16 mm x 10 mm, 40 g/s of beads inserted at rest) fills up and placements fail. The
+/// classes must still be poured in the proportions drawn: a class that found no room is
+/// kept for the next tick, not drawn again (redrawing it poured number fractions
+/// 0.512 / 0.311 / 0.177 instead of 0.437 / 0.319 / 0.240, engine r3, seed 1). Tolerance:
+/// 4 binomial standard deviations of each class count, as above. The beads fall freely
+/// (no wall within reach), so the run is cheap.
+#[test]
+fn a_crowded_region_pours_the_declared_fractions() {
+    let text = SPEC
+        .replace(
+            "body bin box(size (200, 200, 200) mm) { material steel }",
+            "body table plane() { material steel  at (0, 0, -3000) mm }",
+        )
+        .replace(
+            "factory f { region box(min (-95, -95, 5) mm, max (95, 95, 195) mm)  feed bead(mass 60 g, rate 1000 kg/s) }",
+            "factory f { region cylinder(at (0, 0, 40) mm, diameter 16 mm, height 10 mm)  feed bead(mass 16 g, rate 40 g/s) }",
+        )
+        .replace("run { end 1 ms }", "run { end 0.45 s }")
+        .replace("response m = mass_in(body bin)", "response e = kinetic_energy()");
+    assert!(text.contains("rate 40 g/s") && text.contains("end 0.45 s"));
+    let s = spec(&text);
+    let req = run::request(&s, "drop", &[], &[], 1, "full").expect("request");
+    let out = builtin::run(&s, &req, &Default::default(), 1).expect("run");
+    let radii = [0.0009, 0.001, 0.0011];
+    let mut counts = [0usize; 3];
+    for sp in &out.final_snapshot.spheres {
+        let k = radii
+            .iter()
+            .position(|r| (r - sp.radius).abs() < 1e-12)
+            .expect("a declared radius");
+        counts[k] += 1;
+    }
+    let n: usize = counts.iter().sum();
+    eprintln!("{n} inserted by 0.45 s: {counts:?}");
+    // The region is crowded: 1 591 are due by 0.4 s, fewer fit.
+    assert!(n > 1000 && n < 1591, "{n} particles inserted");
+    let p = &s.particles["bead"].sizes;
+    for (k, c) in counts.iter().enumerate() {
+        let mean = n as f64 * p[k].number;
+        let sd = (n as f64 * p[k].number * (1.0 - p[k].number)).sqrt();
+        assert!(
+            (*c as f64 - mean).abs() <= 4.0 * sd,
+            "class {k}: {c} particles, expected {mean:.0} ± {sd:.0}"
+        );
+    }
+}

@@ -59,7 +59,12 @@ impl Simulation {
                         continue;
                     }
                     any = true;
-                    let tpl = draw_class(&spec.items[k], &mut rng);
+                    // A class that found no room last tick comes first: the classes are
+                    // inserted in the order drawn, whatever fits a crowded region.
+                    let tpl = match self.factories[fi].pending[k].take() {
+                        Some(t) => t,
+                        None => draw_class(&spec.items[k], &mut rng),
+                    };
                     match placer.place(self, tpl, &spec, &mut rng) {
                         Some((pos, q)) => {
                             let v = Vec3::from(spec.velocity);
@@ -69,7 +74,10 @@ impl Simulation {
                             missing[k] -= 1;
                             self.factories[fi].inserted[k] += 1;
                         }
-                        None => blocked[k] = true,
+                        None => {
+                            blocked[k] = true;
+                            self.factories[fi].pending[k] = Some(tpl);
+                        }
                     }
                 }
                 if !any {
