@@ -19,24 +19,46 @@ use calib::run::store::MemoryStore;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Each case (its folder, and `+hopper` for the same study with the second series, the
-/// hopper test its user.calib declares, measured too) and what a diagnosis must find.
+/// Each case (its folder, and `+SERIES` for the same study with a second series measured
+/// too, see [`SERIES`]) and what a diagnosis must find.
 const CASES: [(&str, Expect); 9] = [
     (
         "hidden_rolling",
         Expect::Separate("rolling_resistance", "hopper"),
     ),
     ("hidden_rolling+hopper", Expect::Alone("rolling_resistance")),
-    (
-        "hidden_cohesion",
-        Expect::Separate("jkr_cohesion", "hopper"),
-    ),
-    ("hidden_cohesion+hopper", Expect::Alone("jkr_cohesion")),
+    ("hidden_cohesion", Expect::Separate("jkr_cohesion", "heap")),
+    ("hidden_cohesion+size", Expect::Alone("jkr_cohesion")),
     ("hidden_wall", Expect::Invisible("wall_friction")),
     ("hidden_elongation", Expect::Invisible("elongation")),
     ("hidden_psd", Expect::Effect("polydispersity")),
     ("hidden_complete", Expect::Complete),
     ("hidden_outside", Expect::Outside),
+];
+
+/// The second series of a case: (folder, series name, the test it measures, condition
+/// values generated in place of the truth's). Its measurements are data/<series>.csv,
+/// written by the generator from truth.calib at every combination of the test's
+/// condition values with these put in place (the first names the series' own condition:
+/// the heaps of data/measurements.csv leave its values out); `CASE+SERIES` adds
+/// `measure TEST.<its first response> from "data/<series>.csv"` to user.calib, whose
+/// test declares those values (unmeasured in `CASE`).
+type Series = (
+    &'static str,
+    &'static str,
+    &'static str,
+    &'static [(&'static str, &'static [f64])],
+);
+const SERIES: [Series; 2] = [
+    ("hidden_rolling", "hopper", "hopper", &[]),
+    // grains scaled 0.6 (1.8 mm) on the two wider pedestals: a Bond number 2.8 times
+    // the heaps' at size 1
+    (
+        "hidden_cohesion",
+        "size",
+        "heap",
+        &[("size", &[0.6]), ("plate_d", &[0.016, 0.019])],
+    ),
 ];
 
 #[derive(Clone, Copy, Debug)]
@@ -69,11 +91,18 @@ impl Expect {
     }
 }
 
-/// The folder of a case, and the declared test whose measurements it adds (`+TEST`: the
-/// line `measure TEST.<its first response> from "data/TEST.csv"`).
-fn folder(case: &str) -> (&str, Option<&str>) {
+/// The folder of a case, and the series it adds (`+SERIES`).
+fn folder(case: &str) -> (&str, Option<&'static Series>) {
     match case.split_once('+') {
-        Some((dir, test)) => (dir, Some(test)),
+        Some((dir, name)) => (
+            dir,
+            Some(
+                SERIES
+                    .iter()
+                    .find(|s| s.0 == dir && s.1 == name)
+                    .unwrap_or_else(|| panic!("{case}: no series `{name}` in SERIES")),
+            ),
+        ),
         None => (case, None),
     }
 }
@@ -117,25 +146,40 @@ fn combinations(values: &[Vec<f64>]) -> Vec<Vec<f64>> {
     out
 }
 
-/// The measurement file of a test: data/measurements.csv for the heaps (the first
-/// series), data/<test>.csv for any other.
-fn data_file(test: &str) -> String {
-    if test == "heap" {
-        "data/measurements.csv".into()
-    } else {
-        format!("data/{test}.csv")
-    }
-}
-
-/// Writes the measurement file of each test of examples/<case>/truth.calib (those
-/// missing, or all with `all`), at every combination of its condition values: one
+/// Writes the measurement files of examples/<case>/truth.calib (those missing, or all
+/// with `all`): data/measurements.csv from the test `heap` at every combination of its
+/// condition values, and data/<series>.csv of each of the case's [`SERIES`]; one
 /// response per test (its first).
 fn generate_case(case: &str, all: bool) {
     let text = std::fs::read_to_string(root(case).join("truth.calib")).unwrap();
     let (spec, d) = check(&text, &DiskFiles { root: root(case) });
     let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
-    for (tname, test) in &spec.tests {
-        let file = root(case).join(data_file(tname));
+    let series: Vec<&Series> = SERIES.iter().filter(|s| s.0 == case).collect();
+    let mut files: Vec<(&str, String, Vec<(&str, Vec<f64>)>)> = Vec::new();
+    // the heaps, without the values of a series' own condition
+    let heap = &spec.tests["heap"];
+    let left_out: Vec<(&str, Vec<f64>)> = series
+        .iter()
+        .filter(|s| s.2 == "heap")
+        .filter_map(|s| s.3.first())
+        .map(|(n, vs)| {
+            let keep = heap.conditions[*n]
+                .values
+                .iter()
+                .copied()
+                .filter(|v| !vs.contains(v))
+                .collect();
+            (*n, keep)
+        })
+        .collect();
+    files.push(("heap", "data/measurements.csv".into(), left_out));
+    for s in &series {
+        let over = s.3.iter().map(|(n, vs)| (*n, vs.to_vec())).collect();
+        files.push((s.2, format!("data/{}.csv", s.1), over));
+    }
+    for (tname, fname, over) in files {
+        let test = &spec.tests[tname];
+        let file = root(case).join(fname);
         if file.exists() && !all {
             continue;
         }
@@ -144,7 +188,10 @@ fn generate_case(case: &str, all: bool) {
         let combos = combinations(
             &names
                 .iter()
-                .map(|n| test.conditions[n].values.clone())
+                .map(|n| match over.iter().find(|o| o.0 == n) {
+                    Some(o) => o.1.clone(),
+                    None => test.conditions[n].values.clone(),
+                })
                 .collect::<Vec<_>>(),
         );
         let mut jobs = Vec::new();
@@ -264,15 +311,12 @@ fn scratch(case: &str) -> PathBuf {
         std::fs::copy(e.path(), dir.join("data").join(e.file_name())).unwrap();
     }
     let mut user = std::fs::read_to_string(dir.join("user.calib")).unwrap();
-    if let Some(test) = added {
+    if let Some((_, name, test, _)) = added {
         let text = std::fs::read_to_string(dir.join("truth.calib")).unwrap();
         let (spec, d) = check(&text, &DiskFiles { root: dir.clone() });
         let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
-        let resp = spec.tests[test].responses.keys().next().unwrap();
-        user.push_str(&format!(
-            "measure {test}.{resp} from \"{}\"\n",
-            data_file(test)
-        ));
+        let resp = spec.tests[*test].responses.keys().next().unwrap();
+        user.push_str(&format!("measure {test}.{resp} from \"data/{name}.csv\"\n"));
     }
     std::fs::write(dir.join("user.calib"), &user).unwrap();
     let measures: String = user
@@ -357,6 +401,8 @@ fn diagnose_case(case: &str, expect: Expect) -> Row {
                     .is_some_and(|e| e.contains("after the refit failed"))
                 {
                     " (refitted over a narrower range after a failed run)"
+                } else if c["outclassed"] == true {
+                    " (stopped early: cannot rank with the best)"
                 } else if c["converged"] == false {
                     " (unconverged)"
                 } else {

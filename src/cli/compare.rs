@@ -374,7 +374,7 @@ pub fn run(args: &Args) -> ExitCode {
             &free,
             &sim,
             args.search
-                .search(free.len(), args.iterations, &sim, s.spec.study.seed)
+                .search(free.len(), args.iterations, &sim, s.spec.study.seed, None)
                 .as_ref(),
             "calibrate",
             None,

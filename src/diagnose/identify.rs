@@ -149,9 +149,13 @@ type Predictions = Vec<Vec<IndexMap<String, (f64, f64, usize)>>>;
 /// (test, condition values, responses) where a new measurement could go: for each test,
 /// each value of each many-valued condition put in place of the first measured condition
 /// set (or the first values), unless measured; and every measured condition set for the
-/// responses not measured there. At most [`MAX_POINTS`].
+/// responses not measured there; then each such value put in place of the other measured
+/// condition sets (an effect may show at a new value of one condition only where another
+/// condition lets it: a finer grain on a wide pedestal, not on a narrow one). At most
+/// [`MAX_POINTS`], the first kinds first.
 pub fn probe_points(spec: &Spec) -> Vec<Probe> {
-    let mut out: Vec<Probe> = Vec::new();
+    let mut first: Vec<Probe> = Vec::new();
+    let mut more: Vec<Probe> = Vec::new();
     for (tname, t) in &spec.tests {
         let measured: Vec<(&Vec<(String, f64)>, &str)> = spec
             .measurements
@@ -162,65 +166,84 @@ pub fn probe_points(spec: &Spec) -> Vec<Probe> {
         let is_measured = |at: &[(String, f64)], r: &str| {
             measured.iter().any(|(a, mr)| *mr == r && same_at(a, at))
         };
-        let base: Vec<(String, f64)> = t
-            .conditions
-            .iter()
-            .map(|(n, c)| {
-                let v = measured
-                    .first()
-                    .and_then(|(a, _)| a.iter().find(|(k, _)| k == n).map(|x| x.1))
-                    .unwrap_or(c.values.first().copied().unwrap_or(0.0));
-                (n.clone(), v)
-            })
-            .collect();
-        let push = |at: Vec<(String, f64)>, out: &mut Vec<_>| {
+        let value_of = |a: &[(String, f64)], n: &str, c: &crate::check::Condition| {
+            a.iter()
+                .find(|(k, _)| k == n)
+                .map(|x| x.1)
+                .unwrap_or(c.values.first().copied().unwrap_or(0.0))
+        };
+        let complete = |a: &[(String, f64)]| -> Vec<(String, f64)> {
+            t.conditions
+                .iter()
+                .map(|(n, c)| (n.clone(), value_of(a, n, c)))
+                .collect()
+        };
+        let base = complete(measured.first().map_or(&[][..], |(a, _)| a.as_slice()));
+        let push = |at: Vec<(String, f64)>, out: &mut Vec<Probe>, others: &[Probe]| {
             let rs: Vec<String> = t
                 .responses
                 .keys()
                 .filter(|r| !is_measured(&at, r))
                 .cloned()
                 .collect();
-            if !rs.is_empty()
-                && !out
-                    .iter()
-                    .any(|(tn, a, _): &(String, Vec<(String, f64)>, Vec<String>)| {
-                        tn == tname && same_at(a, &at)
-                    })
-            {
+            let known = |p: &Probe| &p.0 == tname && same_at(&p.1, &at);
+            if !rs.is_empty() && !out.iter().any(known) && !others.iter().any(known) {
                 out.push((tname.clone(), at, rs));
             }
         };
         let mut seen: Vec<Vec<(String, f64)>> = Vec::new();
         for (a, _) in &measured {
-            if !seen.iter().any(|s| same_at(s, a)) {
-                seen.push((*a).clone());
+            let a = complete(a);
+            if !seen.iter().any(|s| same_at(s, &a)) {
+                seen.push(a);
             }
         }
+        let with = |a: &[(String, f64)], n: &str, v: f64| -> Vec<(String, f64)> {
+            a.iter()
+                .map(|(k, x)| (k.clone(), if k == n { v } else { *x }))
+                .collect()
+        };
         for (n, c) in &t.conditions {
             for &v in &c.values {
-                let at: Vec<(String, f64)> = base
-                    .iter()
-                    .map(|(k, x)| (k.clone(), if k == n { v } else { *x }))
-                    .collect();
-                push(at, &mut out);
+                push(with(&base, n, v), &mut first, &more);
             }
         }
         if t.conditions.is_empty() {
-            push(Vec::new(), &mut out);
+            push(Vec::new(), &mut first, &more);
         }
-        for a in seen {
-            push(a, &mut out);
+        for a in &seen {
+            push(a.clone(), &mut first, &more);
+        }
+        // (not where conditions vary together or follow from others: a value put in one
+        // place would break the pairing)
+        let free_combinations =
+            t.zip.is_empty() && t.conditions.values().all(|c| c.derived.is_none());
+        for (n, c) in t.conditions.iter().filter(|_| free_combinations) {
+            for &v in &c.values {
+                for a in &seen {
+                    push(with(a, n, v), &mut more, &first);
+                }
+            }
         }
     }
-    out.truncate(MAX_POINTS);
-    out
+    first.extend(more);
+    first.truncate(MAX_POINTS);
+    first
 }
 
+/// The same condition values: equal to 1e-9 relative (a measured 13 mm, read as
+/// 13 × 0.001, is the declared 13 mm whatever the rounding of either).
 fn same_at(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
-    b.iter()
-        .all(|(k, v)| a.iter().find(|(n, _)| n == k).is_none_or(|(_, x)| x == v))
-        && a.iter()
-            .all(|(k, v)| b.iter().find(|(n, _)| n == k).is_none_or(|(_, x)| x == v))
+    let eq = |x: f64, y: f64| (x - y).abs() <= 1e-9 * x.abs().max(y.abs());
+    b.iter().all(|(k, v)| {
+        a.iter()
+            .find(|(n, _)| n == k)
+            .is_none_or(|(_, x)| eq(*x, *v))
+    }) && a.iter().all(|(k, v)| {
+        b.iter()
+            .find(|(n, _)| n == k)
+            .is_none_or(|(_, x)| eq(*x, *v))
+    })
 }
 
 /// `size = 1.5, drop = 30 mm`: condition values in their analysis unit.

@@ -51,6 +51,11 @@ pub const SCAN: [f64; 3] = [0.2, 0.5, 0.8];
 /// The re-calibrated misfit is significant below this χ² p-value when a candidate removes
 /// it…
 pub const MISFIT_P: f64 = 0.05;
+/// The re-calibration's verified point is extended (at most twice) while its χ² test gives
+/// p below this: the verdict rests on its misfit, so it must not stop at a point a right
+/// model would beat more often than not.
+pub const RECALIBRATION_P: f64 = 0.5;
+
 /// …and, with no candidate removing it, below this one and above this χ²/ν.
 pub const MODEL_FORM_P: f64 = 0.01;
 pub const MODEL_FORM_CHI2_NU: f64 = 1.5;
@@ -91,6 +96,10 @@ pub struct Candidate {
     /// The refit settled the question (verified, decided, or a local search); when not,
     /// `misfit_after` is an upper bound of what the effect can do.
     pub converged: bool,
+    /// The refit stopped early: its surrogates predicted a misfit well above the best
+    /// converged candidate's ([`recalibrate::Convergence::Outclassed`]); not undecided,
+    /// since it cannot rank with that one.
+    pub outclassed: bool,
     /// How the refit ended, one sentence.
     pub refit: String,
     /// The point of the refit (SI), the candidate's parameter included.
@@ -194,16 +203,27 @@ pub fn diagnose(
     // noisier must not look better.
     let noise = compare::noise_of(&comparison);
     let mut runs = comparison.runs;
-    let global = Lm {
-        iterations,
-        scan: true,
+    // the re-calibration through the calibrator by default (single runs, not the
+    // replicate plan at every point), a verified point accepted only when it fits as well
+    // as a right model would half the time
+    let global: Box<dyn Search> = match method {
+        recalibrate::Method::Gp => Box::new(recalibrate::Calibrator {
+            accept_p: RECALIBRATION_P,
+            ..recalibrate::Calibrator::for_parameters(
+                free.len(),
+                sim.workers.max(2),
+                spec.study.seed,
+                sim.replicates,
+            )
+        }),
+        m => m.search(free.len(), iterations, sim, spec.study.seed, None),
     };
     let re: Refit = recalibrate::refit(
         spec,
         point,
         &free,
         sim,
-        &global,
+        global.as_ref(),
         "recalibrate",
         Some(&noise),
         Default::default(),
@@ -238,7 +258,18 @@ pub fn diagnose(
                 iterations,
                 scan: false,
             }),
-            m => m.search(p, iterations, sim, spec.study.seed),
+            // the χ² to beat: the best converged candidate's so far
+            m => m.search(
+                p,
+                iterations,
+                sim,
+                spec.study.seed,
+                candidates
+                    .iter()
+                    .filter(|c: &&Candidate| c.spec.is_some() && c.converged)
+                    .map(|c| c.misfit_after)
+                    .reduce(f64::min),
+            ),
         };
         let run = |a: &catalogue::Applied| {
             probe(
@@ -327,6 +358,7 @@ pub fn diagnose(
         .filter(|c| {
             c.spec.is_some()
                 && !c.converged
+                && !c.outclassed
                 && !c.removes_misfit
                 && !indistinguishable.contains(&c.effect)
         })
@@ -594,6 +626,7 @@ fn probe(
         p_value_after: b.p_value,
         removes_misfit: false,
         converged: false,
+        outclassed: false,
         refit: "failed".into(),
         point: start,
         knob: None,
@@ -692,12 +725,18 @@ fn probe(
         _ => String::new(),
     };
     let converged = fit.convergence.settled();
+    let outclassed = matches!(fit.convergence, recalibrate::Convergence::Outclassed { .. });
     let change = if after.chi2 < b.chi2 - SAME_CHI2 {
         format!(
             "χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed)",
             b.chi2,
             after.chi2,
             100.0 * (1.0 - after.chi2 / b.chi2.max(1e-300))
+        )
+    } else if outclassed {
+        format!(
+            "χ² {:.2} → {:.2} before the refit stopped: it cannot rank with the best candidate",
+            b.chi2, after.chi2
         )
     } else if !converged {
         format!(
@@ -733,6 +772,7 @@ fn probe(
             p_value_after: p_after,
             removes_misfit,
             converged,
+            outclassed,
             refit: fit.convergence.sentence(),
             point: after.point.clone(),
             knob,

@@ -66,6 +66,15 @@ pub enum Convergence {
     /// The budget (extensions included) ran out while the surrogates still expected a
     /// point to meet the measurements: the misfit found is an upper bound.
     Unconverged { runs: usize, probability: f64 },
+    /// Stopped before an extension: the surrogates predict at their best compromise a
+    /// misfit more than [`OUTCLASSED_CHI2`] above the best candidate's (`beat`), so the
+    /// effect cannot rank with it; its misfit is an upper bound (the final point is not
+    /// simulated).
+    Outclassed {
+        runs: usize,
+        predicted: f64,
+        beat: f64,
+    },
     /// A local search (scan + Levenberg–Marquardt) ended when an iteration stopped
     /// gaining, or there was nothing to fit.
     Local,
@@ -74,7 +83,10 @@ pub enum Convergence {
 impl Convergence {
     /// The search settled the question (a local search is taken as settled).
     pub fn settled(&self) -> bool {
-        !matches!(self, Convergence::Unconverged { .. })
+        !matches!(
+            self,
+            Convergence::Unconverged { .. } | Convergence::Outclassed { .. }
+        )
     }
     pub fn sentence(&self) -> String {
         match self {
@@ -86,6 +98,9 @@ impl Convergence {
             ),
             Convergence::Unconverged { runs, probability } => format!(
                 "not converged: {runs} runs spent while the surrogates still gave a point P = {probability:.2} to meet the measurements; its misfit is an upper bound"
+            ),
+            Convergence::Outclassed { runs, predicted, beat } => format!(
+                "stopped after {runs} runs: its surrogates predict χ² ≈ {predicted:.2} at their best compromise, more than {OUTCLASSED_CHI2:.2} above the best candidate's {beat:.2}, so it cannot rank with it; its misfit is an upper bound"
             ),
             Convergence::Local => "local search (ended when an iteration stopped gaining)".into(),
         }
@@ -166,7 +181,21 @@ pub struct Calibrator {
     pub prior_replicates: usize,
     /// Extensions allowed.
     pub extensions: usize,
+    /// The χ² a candidate must beat (the best converged candidate's so far), when there
+    /// is one: a calibration whose surrogates predict, at their best compromise, a misfit
+    /// more than [`OUTCLASSED_CHI2`] above it is not extended, and its final point is not
+    /// simulated ([`Convergence::Outclassed`]).
+    pub beat: Option<f64>,
+    /// A verified point whose χ² test on the diagnosis's yardstick gives p below this is
+    /// extended like an open one ([`crate::diagnose::MISFIT_P`]; the re-calibration, on
+    /// which the verdict rests, asks more: [`crate::diagnose::RECALIBRATION_P`]).
+    pub accept_p: f64,
 }
+
+/// How far above the best candidate's χ² a candidate's predicted misfit must lie for its
+/// refit to stop early: twice the Δχ² within which two refits count as equal
+/// ([`crate::diagnose::SAME_CHI2`]).
+pub const OUTCLASSED_CHI2: f64 = 2.0 * crate::diagnose::SAME_CHI2;
 
 impl Calibrator {
     /// The first budget for p parameters: 6 + 5p runs of every measured condition, or
@@ -178,6 +207,8 @@ impl Calibrator {
             seed,
             prior_replicates,
             extensions: EXTENSIONS,
+            beat: None,
+            accept_p: crate::diagnose::MISFIT_P,
         }
     }
 }
@@ -280,8 +311,22 @@ impl Search for Calibrator {
                 let z = f.z(&to_box(&cal.point))?;
                 let nu = z.len().saturating_sub(p).max(1);
                 let chi2: f64 = z.iter().map(|v| v * v).sum();
-                compare::chi2_upper_p(chi2, nu as f64) < crate::diagnose::MISFIT_P
+                compare::chi2_upper_p(chi2, nu as f64) < self.accept_p
             };
+            let predicted = predicted_chi2(&cal, &problem.targets);
+            let outclassed = !cal.verified
+                && hopeful
+                && stage < self.extensions
+                && self.beat.is_some_and(|b| predicted > b + OUTCLASSED_CHI2);
+            if outclassed {
+                f.solution_ranges(vec![None; p]);
+                f.converged(Convergence::Outclassed {
+                    runs: spent,
+                    predicted,
+                    beat: self.beat.unwrap_or(0.0),
+                });
+                return Ok(spent);
+            }
             if (cal.verified && !yardstick_fails) || !hopeful || stage >= self.extensions {
                 f.solution_ranges(
                     cal.solution_set
@@ -303,8 +348,7 @@ impl Search for Calibrator {
                         probability: cal.probability,
                     }
                 };
-                let settled = matches!(c, Convergence::Decided { .. })
-                    && predicted_chi2(&cal, &problem.targets) >= f.best();
+                let settled = matches!(c, Convergence::Decided { .. }) && predicted >= f.best();
                 f.converged(c);
                 // (a verified point was scored above, unless this is the last stage)
                 let scored = cal.verified && stage < self.extensions;
@@ -350,14 +394,20 @@ pub enum Method {
 
 impl Method {
     /// The search for `p` free parameters; `iterations` bounds Levenberg–Marquardt.
-    pub fn search(self, p: usize, iterations: usize, sim: &Sim, seed: u64) -> Box<dyn Search> {
+    /// With the calibrator, `beat` is the χ² a candidate must beat ([`Calibrator::beat`]).
+    pub fn search(
+        self,
+        p: usize,
+        iterations: usize,
+        sim: &Sim,
+        seed: u64,
+        beat: Option<f64>,
+    ) -> Box<dyn Search> {
         match self {
-            Method::Gp => Box::new(Calibrator::for_parameters(
-                p,
-                sim.workers.max(2),
-                seed,
-                sim.replicates,
-            )),
+            Method::Gp => Box::new(Calibrator {
+                beat,
+                ..Calibrator::for_parameters(p, sim.workers.max(2), seed, sim.replicates)
+            }),
             Method::Lm => Box::new(Lm {
                 iterations,
                 scan: true,
