@@ -51,11 +51,6 @@ pub const SCAN: [f64; 3] = [0.2, 0.5, 0.8];
 /// The re-calibrated misfit is significant below this χ² p-value when a candidate removes
 /// it…
 pub const MISFIT_P: f64 = 0.05;
-/// The re-calibration's verified point is extended (at most twice) while its χ² test gives
-/// p below this: the verdict rests on its misfit, so it must not stop at a point a right
-/// model would beat more often than not.
-pub const RECALIBRATION_P: f64 = 0.5;
-
 /// …and, with no candidate removing it, below this one and above this χ²/ν.
 pub const MODEL_FORM_P: f64 = 0.01;
 pub const MODEL_FORM_CHI2_NU: f64 = 1.5;
@@ -203,27 +198,19 @@ pub fn diagnose(
     // noisier must not look better.
     let noise = compare::noise_of(&comparison);
     let mut runs = comparison.runs;
-    // the re-calibration through the calibrator by default (single runs, not the
-    // replicate plan at every point), a verified point accepted only when it fits as well
-    // as a right model would half the time
-    let global: Box<dyn Search> = match method {
-        recalibrate::Method::Gp => Box::new(recalibrate::Calibrator {
-            accept_p: RECALIBRATION_P,
-            ..recalibrate::Calibrator::for_parameters(
-                free.len(),
-                sim.workers.max(2),
-                spec.study.seed,
-                sim.replicates,
-            )
-        }),
-        m => m.search(free.len(), iterations, sim, spec.study.seed, None),
+    // the re-calibration: scan + Levenberg–Marquardt at the replicate plan (the
+    // calibrator's single runs stopped at a compromise no better than the start in a
+    // model-form case, and its candidates then warm-started from them did worse)
+    let global = Lm {
+        iterations,
+        scan: true,
     };
     let re: Refit = recalibrate::refit(
         spec,
         point,
         &free,
         sim,
-        global.as_ref(),
+        &global,
         "recalibrate",
         Some(&noise),
         Default::default(),

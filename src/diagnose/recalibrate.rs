@@ -66,7 +66,7 @@ pub enum Convergence {
     /// The budget (extensions included) ran out while the surrogates still expected a
     /// point to meet the measurements: the misfit found is an upper bound.
     Unconverged { runs: usize, probability: f64 },
-    /// Stopped before an extension: the surrogates predict at their best compromise a
+    /// Stopped before a second extension: the surrogates predict at their best compromise a
     /// misfit more than [`OUTCLASSED_CHI2`] above the best candidate's (`beat`), so the
     /// effect cannot rank with it; its misfit is an upper bound (the final point is not
     /// simulated).
@@ -182,14 +182,12 @@ pub struct Calibrator {
     /// Extensions allowed.
     pub extensions: usize,
     /// The χ² a candidate must beat (the best converged candidate's so far), when there
-    /// is one: a calibration whose surrogates predict, at their best compromise, a misfit
-    /// more than [`OUTCLASSED_CHI2`] above it is not extended, and its final point is not
-    /// simulated ([`Convergence::Outclassed`]).
+    /// is one: a calibration still unverified after its first extension whose surrogates
+    /// predict, at their best compromise, a misfit more than [`OUTCLASSED_CHI2`] above it
+    /// is not extended again, and its final point is not simulated
+    /// ([`Convergence::Outclassed`]). (After the first stage alone it stopped
+    /// jkr_cohesion in hidden_rolling at 21.24, where its full refit reaches 1.14.)
     pub beat: Option<f64>,
-    /// A verified point whose χ² test on the diagnosis's yardstick gives p below this is
-    /// extended like an open one ([`crate::diagnose::MISFIT_P`]; the re-calibration, on
-    /// which the verdict rests, asks more: [`crate::diagnose::RECALIBRATION_P`]).
-    pub accept_p: f64,
 }
 
 /// How far above the best candidate's χ² a candidate's predicted misfit must lie for its
@@ -208,7 +206,6 @@ impl Calibrator {
             prior_replicates,
             extensions: EXTENSIONS,
             beat: None,
-            accept_p: crate::diagnose::MISFIT_P,
         }
     }
 }
@@ -311,11 +308,12 @@ impl Search for Calibrator {
                 let z = f.z(&to_box(&cal.point))?;
                 let nu = z.len().saturating_sub(p).max(1);
                 let chi2: f64 = z.iter().map(|v| v * v).sum();
-                compare::chi2_upper_p(chi2, nu as f64) < self.accept_p
+                compare::chi2_upper_p(chi2, nu as f64) < crate::diagnose::MISFIT_P
             };
             let predicted = predicted_chi2(&cal, &problem.targets);
             let outclassed = !cal.verified
                 && hopeful
+                && stage >= 1
                 && stage < self.extensions
                 && self.beat.is_some_and(|b| predicted > b + OUTCLASSED_CHI2);
             if outclassed {
