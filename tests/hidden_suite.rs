@@ -155,7 +155,9 @@ fn generate_case(case: &str, all: bool) {
     let (spec, d) = check(&text, &DiskFiles { root: root(case) });
     let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
     let series: Vec<&Series> = SERIES.iter().filter(|s| s.0 == case).collect();
-    let mut files: Vec<(&str, String, Vec<(&str, Vec<f64>)>)> = Vec::new();
+    // (test, file, condition values put in place)
+    type File<'a> = (&'a str, String, Vec<(&'a str, Vec<f64>)>);
+    let mut files: Vec<File> = Vec::new();
     // the heaps, without the values of a series' own condition
     let heap = &spec.tests["heap"];
     let left_out: Vec<(&str, Vec<f64>)> = series
