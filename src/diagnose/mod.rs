@@ -91,6 +91,10 @@ pub struct Candidate {
     /// The refit settled the question (verified, decided, or a local search); when not,
     /// `misfit_after` is an upper bound of what the effect can do.
     pub converged: bool,
+    /// The refit stopped early: its surrogates predicted a misfit well above the best
+    /// converged candidate's ([`recalibrate::Convergence::Outclassed`]); not undecided,
+    /// since it cannot rank with that one.
+    pub outclassed: bool,
     /// How the refit ended, one sentence.
     pub refit: String,
     /// The point of the refit (SI), the candidate's parameter included.
@@ -194,6 +198,9 @@ pub fn diagnose(
     // noisier must not look better.
     let noise = compare::noise_of(&comparison);
     let mut runs = comparison.runs;
+    // the re-calibration: scan + Levenberg–Marquardt at the replicate plan (the
+    // calibrator's single runs stopped at a compromise no better than the start in a
+    // model-form case, and its candidates then warm-started from them did worse)
     let global = Lm {
         iterations,
         scan: true,
@@ -238,7 +245,18 @@ pub fn diagnose(
                 iterations,
                 scan: false,
             }),
-            m => m.search(p, iterations, sim, spec.study.seed),
+            // the χ² to beat: the best converged candidate's so far
+            m => m.search(
+                p,
+                iterations,
+                sim,
+                spec.study.seed,
+                candidates
+                    .iter()
+                    .filter(|c: &&Candidate| c.spec.is_some() && c.converged)
+                    .map(|c| c.misfit_after)
+                    .reduce(f64::min),
+            ),
         };
         let run = |a: &catalogue::Applied| {
             probe(
@@ -327,6 +345,7 @@ pub fn diagnose(
         .filter(|c| {
             c.spec.is_some()
                 && !c.converged
+                && !c.outclassed
                 && !c.removes_misfit
                 && !indistinguishable.contains(&c.effect)
         })
@@ -594,6 +613,7 @@ fn probe(
         p_value_after: b.p_value,
         removes_misfit: false,
         converged: false,
+        outclassed: false,
         refit: "failed".into(),
         point: start,
         knob: None,
@@ -692,12 +712,18 @@ fn probe(
         _ => String::new(),
     };
     let converged = fit.convergence.settled();
+    let outclassed = matches!(fit.convergence, recalibrate::Convergence::Outclassed { .. });
     let change = if after.chi2 < b.chi2 - SAME_CHI2 {
         format!(
             "χ² falls from {:.2} to {:.2} ({:.0} % of the misfit removed)",
             b.chi2,
             after.chi2,
             100.0 * (1.0 - after.chi2 / b.chi2.max(1e-300))
+        )
+    } else if outclassed {
+        format!(
+            "χ² {:.2} → {:.2} before the refit stopped: it cannot rank with the best candidate",
+            b.chi2, after.chi2
         )
     } else if !converged {
         format!(
@@ -733,6 +759,7 @@ fn probe(
             p_value_after: p_after,
             removes_misfit,
             converged,
+            outclassed,
             refit: fit.convergence.sentence(),
             point: after.point.clone(),
             knob,
