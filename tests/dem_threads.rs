@@ -10,8 +10,8 @@
 use calib::cli::bench::{pour_scene, rods_scene};
 use calib::dem::geometry::{Mesh, Motion, Vec3};
 use calib::dem::{
-    CellIndex, FactoryItem, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation, Template,
-    WallSpec,
+    CellIndex, FactoryItem, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation,
+    Template, WallSpec,
 };
 use nalgebra::UnitQuaternion;
 use std::sync::Arc;
@@ -217,6 +217,9 @@ fn a_far_particle_changes_the_search_grid_not_the_results() {
     ] {
         let (b, pb) = state_with(&s, 1500, threads, Kernel::Scalar, cells);
         assert_eq!(pa, pb, "pair counts differ ({threads} threads, {cells:?})");
-        assert!(a == b, "states differ: dense vs {cells:?} on {threads} threads");
+        assert!(
+            a == b,
+            "states differ: dense vs {cells:?} on {threads} threads"
+        );
     }
 }

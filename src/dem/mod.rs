@@ -15,8 +15,8 @@ pub mod snapshot;
 pub mod vtk;
 
 pub use engine::{
-    simulate, simulate_until, simulate_watched, BodyState, CellIndex, Clock, Kernel, SimError, SimResult,
-    Simulation, Stats,
+    simulate, simulate_until, simulate_watched, BodyState, CellIndex, Clock, Kernel, SimError,
+    SimResult, Simulation, Stats,
 };
 pub use scene::{
     ContactModel, Factory, FactoryItem, Interaction, Material, PlacedParticle, Region, Rolling,

@@ -522,7 +522,10 @@ impl Cells {
     /// The range of the sorted spheres in cells `first ..= last` of one row.
     fn span(&self, first: u128, last: u128) -> (usize, usize) {
         match self {
-            Cells::Dense(start) => (start[first as usize] as usize, start[last as usize + 1] as usize),
+            Cells::Dense(start) => (
+                start[first as usize] as usize,
+                start[last as usize + 1] as usize,
+            ),
             Cells::Sparse(keys) => (
                 keys.partition_point(|k| *k < first),
                 keys.partition_point(|k| *k <= last),
