@@ -283,9 +283,6 @@ struct WallNow {
 struct FactoryState {
     rng: SplitMix64,
     inserted: Vec<u64>,
-    /// Per item: the size class drawn for a particle that found no room, inserted first at
-    /// the next tick (redrawing it would favour the classes that fit a crowded region).
-    pending: Vec<Option<usize>>,
     done: bool,
 }
 
@@ -405,7 +402,6 @@ impl Simulation {
             .map(|f| FactoryState {
                 rng: SplitMix64::new(mix(opts.seed, f.seed)),
                 inserted: vec![0; f.items.len()],
-                pending: vec![None; f.items.len()],
                 done: f.items.is_empty(),
             })
             .collect();

@@ -14,11 +14,8 @@ use std::path::PathBuf;
 /// Bumped whenever the engine's results change for the same inputs (r2: per-sphere Verlet
 /// skins change the summation order; r3: clumps turn by the closed-form symmetric top or a
 /// one-corrector midpoint rule, without libm sin/cos; `settled` measured where the
-/// responses measure, the responses leave out particles in flight and fail one by one;
-/// r4: a size class drawn for a particle that found no room in its factory region is kept
-/// for the next tick instead of drawn again, which poured too many small particles from a
-/// crowded region — only feeds with several size classes whose region ever blocks change).
-pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r4");
+/// responses measure, the responses leave out particles in flight and fail one by one).
+pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r3");
 
 /// What a finished run left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -59,12 +59,7 @@ impl Simulation {
                         continue;
                     }
                     any = true;
-                    // A class that found no room last tick comes first: the classes are
-                    // inserted in the order drawn, whatever fits a crowded region.
-                    let tpl = match self.factories[fi].pending[k].take() {
-                        Some(t) => t,
-                        None => draw_class(&spec.items[k], &mut rng),
-                    };
+                    let tpl = draw_class(&spec.items[k], &mut rng);
                     match placer.place(self, tpl, &spec, &mut rng) {
                         Some((pos, q)) => {
                             let v = Vec3::from(spec.velocity);
@@ -74,10 +69,7 @@ impl Simulation {
                             missing[k] -= 1;
                             self.factories[fi].inserted[k] += 1;
                         }
-                        None => {
-                            blocked[k] = true;
-                            self.factories[fi].pending[k] = Some(tpl);
-                        }
+                        None => blocked[k] = true,
                     }
                 }
                 if !any {
