@@ -80,15 +80,17 @@ impl Simulation {
                 None => sorted,
             });
         }
-        // The search grid. Its cells keep the nominal size whatever the spheres' box: a
-        // dense table of cells when the box holds at most `cap` of them (then h is that
-        // size, as above), else the occupied cells only, as sorted keys. A particle far
+        // The search grid. Its cells stay near the nominal size whatever the spheres' box:
+        // a dense table of cells when the box holds at most `cap` of them at h (coarsened
+        // at most once), else the occupied cells only, as sorted keys at the nominal size. A particle far
         // from the rest (a rod rolled across the table) so no longer coarsens the cells of
         // the bulk, which made every sphere scan thousands. The candidates found are the
         // same either way (each is tested by its distance), so the pair list, hence every
         // result, does not depend on the choice; only the Morton sort above uses `h`.
         let sparse = match self.cells {
-            CellIndex::Auto => h > self.cell,
+            // a table coarsened once (×1.5) still beats binary searches per row (the
+            // sugarcane funnel's box while it is fed); twice or more, the keys win
+            CellIndex::Auto => h > 2.0 * self.cell,
             CellIndex::Dense => false,
             CellIndex::Sparse => true,
         };
@@ -503,7 +505,8 @@ mod tests {
 /// Which search grid a rebuild uses (the results are the same bits with either).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CellIndex {
-    /// A dense table when the nominal cells fit the cap, else the occupied cells' keys.
+    /// A dense table when cells at most 1.5 × the nominal size fit the cap, else the
+    /// occupied cells' keys.
     Auto,
     /// Always a dense table (its cells coarsened until they fit the cap).
     Dense,
