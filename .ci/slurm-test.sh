@@ -46,7 +46,11 @@ cleanup() {
     done
     for p in "${PIDS[@]}"; do kill "$p" 2>/dev/null || true; done
     [ -f "$T/run/munged.pid" ] && kill "$(cat "$T/run/munged.pid")" 2>/dev/null || true
-    if [ "${KEEP:-0}" = 1 ]; then echo "kept $T"; else rm -rf "$T"; fi
+    # The daemons write their state as they exit: a removal that races them is retried,
+    # and a leftover temporary folder never fails the test.
+    if [ "${KEEP:-0}" = 1 ]; then echo "kept $T"; else
+        rm -rf "$T" 2>/dev/null || { sleep 2; rm -rf "$T" 2>/dev/null || echo "left $T (still written to)"; }
+    fi
 }
 trap cleanup EXIT
 
