@@ -115,6 +115,8 @@ static KEPT: AtomicUsize = AtomicUsize::new(0);
 /// in the store (written whole), so a rerun goes on from there.
 fn interrupt_notice() {
     let set = ctrlc::set_handler(|| {
+        // held until the exit: no run is stored after the count is read
+        let _keeping = crate::run::execute::hold_keeping();
         eprintln!(
             "\ninterrupted: {} runs kept in the store; run again to go on from there",
             KEPT.load(Ordering::SeqCst)

@@ -11,7 +11,19 @@ use super::{external, recorded, RunRequest};
 use crate::check::{Backend, Spec};
 use crate::dem::Clock;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Mutex, MutexGuard};
 use std::time::Instant;
+
+/// Held while a computed run is written to the store and reported as finished.
+static KEEPING: Mutex<()> = Mutex::new(());
+
+/// Wait until no run is between its store write and its report, and hold off the next:
+/// an interrupt that holds this sees the store and the runs reported kept agree.
+pub fn hold_keeping() -> MutexGuard<'static, ()> {
+    KEEPING
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
 
 /// One simulation to run, with its identity in the store.
 #[derive(Clone, Debug)]
@@ -194,10 +206,14 @@ impl Executor for LocalPool {
                             let clock = Clock::default();
                             batch.started(job, Some(clock.clone()));
                             let rec = execute(batch.spec, job, batch.meshes, 1, &clock);
-                            let stored = batch.store.put(&rec).map(|_| rec);
-                            if let Ok(r) = &stored {
-                                batch.finished(r);
-                            }
+                            let stored = {
+                                let _keeping = hold_keeping();
+                                let stored = batch.store.put(&rec).map(|_| rec);
+                                if let Ok(r) = &stored {
+                                    batch.finished(r);
+                                }
+                                stored
+                            };
                             out.push((i, stored));
                         }
                         out
