@@ -194,9 +194,9 @@ fn fast_spinning_rods_are_kernel_independent() {
 }
 
 /// A sphere 3 m above the pour (as one rolled away across a table): its box is too big for a
-/// dense table of nominal cells, so the search keeps the occupied cells as keys instead of
-/// coarsening them. Both grids find the same candidates, so the bits are the same as with
-/// the dense (coarsened) table, on one thread and two.
+/// dense table of nominal cells, so the search keeps rows of nominal cells (or the occupied
+/// cells as keys) instead of coarsening them. Every grid finds the same candidates, so the
+/// bits are the same as with the dense (coarsened) table, on one thread and two.
 #[test]
 fn a_far_particle_changes_the_search_grid_not_the_results() {
     let mut s = pour_scene(2000, 3.0, 1.0);
@@ -212,8 +212,10 @@ fn a_far_particle_changes_the_search_grid_not_the_results() {
     assert!(pa.1 > 0, "contacts wanted: {pa:?}");
     for (threads, cells) in [
         (1, CellIndex::Sparse),
+        (1, CellIndex::Rows),
         (1, CellIndex::Auto),
         (2, CellIndex::Sparse),
+        (2, CellIndex::Rows),
     ] {
         let (b, pb) = state_with(&s, 1500, threads, Kernel::Scalar, cells);
         assert_eq!(pa, pb, "pair counts differ ({threads} threads, {cells:?})");

@@ -80,59 +80,87 @@ impl Simulation {
                 None => sorted,
             });
         }
-        // The search grid. Its cells stay near the nominal size whatever the spheres' box:
-        // a dense table of cells when the box holds at most `cap` of them at h (coarsened
-        // at most once), else the occupied cells only, as sorted keys at the nominal size. A particle far
-        // from the rest (a rod rolled across the table) so no longer coarsens the cells of
-        // the bulk, which made every sphere scan thousands. The candidates found are the
-        // same either way (each is tested by its distance), so the pair list, hence every
-        // result, does not depend on the choice; only the Morton sort above uses `h`.
-        let sparse = match self.cells {
-            // a table coarsened once (×1.5) still beats binary searches per row (the
-            // sugarcane funnel's box while it is fed); twice or more, the keys win
-            CellIndex::Auto => h > 2.0 * self.cell,
-            CellIndex::Dense => false,
-            CellIndex::Sparse => true,
+        // The search grid. Its cells stay at the nominal size whatever the spheres' box: a
+        // dense table of cells when the box holds at most `cap` of them, else a dense table
+        // of rows (y, z) whose spheres are sorted by their x cell (a short binary search per
+        // row: the sugarcane funnel's tall box), else the occupied cells only, as sorted keys
+        // (a particle metres from the rest). A coarsened dense table is left for a box
+        // beyond any key. The candidates found are the same with every index (each is
+        // tested by its distance, and each sphere's list is sorted), so the pair list,
+        // hence every result, does not depend on the choice; only the Morton sort above
+        // uses `h`.
+        let nominal = dims_for(self.cell);
+        let cells3 = (nominal[0] as f64) * (nominal[1] as f64) * (nominal[2] as f64);
+        let rows = (nominal[1] as f64) * (nominal[2] as f64);
+        let kind = match self.cells {
+            CellIndex::Auto if cells3 <= cap => CellIndex::Dense,
+            CellIndex::Auto if rows <= cap => CellIndex::Rows,
+            CellIndex::Auto => CellIndex::Sparse,
+            CellIndex::Rows if rows > cap => CellIndex::Sparse,
+            k => k,
         };
-        let (h, dims) = if sparse {
-            let d = dims_for(self.cell);
-            if (d[0] as f64) * (d[1] as f64) * (d[2] as f64) < 1e30 {
-                (self.cell, d)
-            } else {
-                (h, dims) // a box beyond any key: the coarse dense grid
-            }
-        } else {
-            (h, dims)
+        let (kind, h, dims) = match kind {
+            CellIndex::Dense | CellIndex::Auto => (CellIndex::Dense, h, dims),
+            // a box beyond any key: the coarse dense grid
+            _ if cells3 >= 1e18 => (CellIndex::Dense, h, dims),
+            k => (k, self.cell, nominal),
         };
-        let sparse = sparse && h == self.cell;
-        let key_of = |p: &[f64; 4]| -> u128 {
-            let c = [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1) as u128);
-            (c[2] * dims[1] as u128 + c[1]) * dims[0] as u128 + c[0]
+        let cell_of = |p: &[f64; 4]| -> [usize; 3] {
+            [0, 1, 2].map(|d| (((p[d] - lo[d]) / h) as usize).min(dims[d] - 1))
         };
-        let (citems, index) = if sparse {
-            let mut keyed: Vec<(u128, u32)> = (0..ns)
-                .map(|s| (key_of(&self.sph.pos_r[s]), s as u32))
-                .collect();
-            keyed.sort_unstable();
-            let (keys, items): (Vec<u128>, Vec<u32>) = keyed.into_iter().unzip();
-            (items, Cells::Sparse(keys))
-        } else {
-            let ncell = dims[0] * dims[1] * dims[2];
-            let mut cstart = vec![0u32; ncell + 1];
-            let cells: Vec<usize> = self.sph.pos_r.iter().map(|p| key_of(p) as usize).collect();
-            for &c in &cells {
-                cstart[c + 1] += 1;
+        // below 1e18 cells: a key fits a u64
+        let key_of = |p: &[f64; 4]| -> u64 {
+            let c = cell_of(p).map(|c| c as u64);
+            (c[2] * dims[1] as u64 + c[1]) * dims[0] as u64 + c[0]
+        };
+        let (citems, index) = match kind {
+            CellIndex::Sparse => {
+                let mut keyed: Vec<(u64, u32)> = (0..ns)
+                    .map(|s| (key_of(&self.sph.pos_r[s]), s as u32))
+                    .collect();
+                keyed.sort_unstable();
+                let (keys, items): (Vec<u64>, Vec<u32>) = keyed.into_iter().unzip();
+                (items, Cells::Sparse { keys, nx: dims[0] })
             }
-            for k in 0..ncell {
-                cstart[k + 1] += cstart[k];
+            CellIndex::Rows => {
+                let row_x: Vec<(usize, u64)> = self
+                    .sph
+                    .pos_r
+                    .iter()
+                    .map(|p| {
+                        let c = cell_of(p);
+                        (c[2] * dims[1] + c[1], c[0] as u64)
+                    })
+                    .collect();
+                let start = counting_sort(&row_x, dims[1] * dims[2], |&(r, _)| r);
+                let mut order = start.items;
+                // within a row, by x cell
+                for r in 0..dims[1] * dims[2] {
+                    let seg = &mut order[start.start[r] as usize..start.start[r + 1] as usize];
+                    if seg.len() > 1 {
+                        seg.sort_unstable_by_key(|&s| (row_x[s as usize].1, s));
+                    }
+                }
+                let x = order.iter().map(|&s| row_x[s as usize].1).collect();
+                (
+                    order,
+                    Cells::Rows {
+                        start: start.start,
+                        x,
+                    },
+                )
             }
-            let mut fill = cstart.clone();
-            let mut citems = vec![0u32; ns];
-            for (s, &c) in cells.iter().enumerate() {
-                citems[fill[c] as usize] = s as u32;
-                fill[c] += 1;
+            _ => {
+                let cells: Vec<usize> = self.sph.pos_r.iter().map(|p| key_of(p) as usize).collect();
+                let sorted = counting_sort(&cells, dims[0] * dims[1] * dims[2], |&c| c);
+                (
+                    sorted.items,
+                    Cells::Dense {
+                        start: sorted.start,
+                        nx: dims[0],
+                    },
+                )
             }
-            (citems, Cells::Dense(cstart))
         };
         let index = &index;
         let citems = &citems;
@@ -160,28 +188,36 @@ impl Simulation {
         let pr = &self.sph.pos_r;
         let sbody = &self.sph.body;
         // The candidates j > i of sphere i (another body, within the cut), in any order.
-        let near = |i: usize, out: &mut Vec<u32>| {
+        // The rows' spans depend on the sphere's cell range alone: consecutive spheres (in
+        // Morton order, mostly in one cell) reuse them.
+        let near = |i: usize, out: &mut Vec<u32>, memo: &mut Spans| {
             let a = pr[i];
             let reach = a[3] + 0.5 * sskin[i] + reach_extra;
             let c0 = [0, 1, 2]
                 .map(|d| (((a[d] - reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
             let c1 = [0, 1, 2]
                 .map(|d| (((a[d] + reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
-            for cz in c0[2]..=c1[2] {
-                for cy in c0[1]..=c1[1] {
-                    let row = (cz as u128 * dims[1] as u128 + cy as u128) * dims[0] as u128;
-                    let (s0, s1) = index.span(row + c0[0] as u128, row + c1[0] as u128);
-                    for &j in &citems[s0..s1] {
-                        let j = j as usize;
-                        if j <= i || sbody[j] == sbody[i] {
-                            continue;
-                        }
-                        let b = pr[j];
-                        let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-                        let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
-                        if dx * dx + dy * dy + dz * dz < cut * cut {
-                            out.push(j as u32);
-                        }
+            if memo.range != Some((c0, c1)) {
+                memo.range = Some((c0, c1));
+                memo.spans.clear();
+                for cz in c0[2]..=c1[2] {
+                    for cy in c0[1]..=c1[1] {
+                        let row = cz * dims[1] + cy;
+                        memo.spans.push(index.span(row, c0[0], c1[0]));
+                    }
+                }
+            }
+            for &(s0, s1) in &memo.spans {
+                for &j in &citems[s0..s1] {
+                    let j = j as usize;
+                    if j <= i || sbody[j] == sbody[i] {
+                        continue;
+                    }
+                    let b = pr[j];
+                    let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+                    let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
+                    if dx * dx + dy * dy + dz * dz < cut * cut {
+                        out.push(j as u32);
                     }
                 }
             }
@@ -193,9 +229,10 @@ impl Simulation {
             let (i0, i1) = (r * NEIGHBOUR_RUN, ((r + 1) * NEIGHBOUR_RUN).min(ns));
             let mut counts = Vec::with_capacity(i1 - i0);
             let mut items = Vec::with_capacity(16 * (i1 - i0));
+            let mut memo = Spans::default();
             for i in i0..i1 {
                 let s = items.len();
-                near(i, &mut items);
+                near(i, &mut items, &mut memo);
                 items[s..].sort_unstable();
                 counts.push((items.len() - s) as u32);
             }
@@ -502,37 +539,86 @@ mod tests {
     }
 }
 
-/// Which search grid a rebuild uses (the results are the same bits with either).
+/// Which search grid a rebuild uses (the results are the same bits with each).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CellIndex {
-    /// A dense table when cells at most 1.5 × the nominal size fit the cap, else the
-    /// occupied cells' keys.
+    /// A dense table of cells when the spheres' box holds at most the cap of them, else a
+    /// table of rows when the rows fit the cap, else the occupied cells' keys.
     Auto,
     /// Always a dense table (its cells coarsened until they fit the cap).
     Dense,
+    /// A dense table of rows (y, z) of nominal cells, each row's spheres sorted by x cell
+    /// (the occupied cells' keys when even the rows do not fit the cap).
+    Rows,
     /// Always the occupied cells' keys, at the nominal size.
     Sparse,
 }
 
-/// The spheres of a search grid, by cell: the first sphere of each cell (dense), or each
-/// sphere's cell key in sorted order (sparse).
+/// Items sorted by a bucket in `0..n` (stable), with each bucket's first position.
+struct Buckets {
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+fn counting_sort<T>(of: &[T], n: usize, bucket: impl Fn(&T) -> usize) -> Buckets {
+    let mut start = vec![0u32; n + 1];
+    for t in of {
+        start[bucket(t) + 1] += 1;
+    }
+    for k in 0..n {
+        start[k + 1] += start[k];
+    }
+    let mut fill = start.clone();
+    let mut items = vec![0u32; of.len()];
+    for (s, t) in of.iter().enumerate() {
+        let b = bucket(t);
+        items[fill[b] as usize] = s as u32;
+        fill[b] += 1;
+    }
+    Buckets { start, items }
+}
+
+/// The spheres of a search grid, by cell: the first sphere of each cell (dense), of each
+/// row with the x cell of each sorted sphere (rows), or each sphere's cell key in sorted
+/// order (sparse).
 enum Cells {
-    Dense(Vec<u32>),
-    Sparse(Vec<u128>),
+    Dense { start: Vec<u32>, nx: usize },
+    Rows { start: Vec<u32>, x: Vec<u64> },
+    Sparse { keys: Vec<u64>, nx: usize },
+}
+
+/// The spans of the rows of one cell range (reused while the range is the same).
+#[derive(Default)]
+struct Spans {
+    range: Option<([usize; 3], [usize; 3])>,
+    spans: Vec<(usize, usize)>,
 }
 
 impl Cells {
-    /// The range of the sorted spheres in cells `first ..= last` of one row.
-    fn span(&self, first: u128, last: u128) -> (usize, usize) {
+    /// The range of the sorted spheres in cells `x0 ..= x1` of row `row` (y + z · ny).
+    fn span(&self, row: usize, x0: usize, x1: usize) -> (usize, usize) {
         match self {
-            Cells::Dense(start) => (
-                start[first as usize] as usize,
-                start[last as usize + 1] as usize,
+            Cells::Dense { start, nx } => (
+                start[row * nx + x0] as usize,
+                start[row * nx + x1 + 1] as usize,
             ),
-            Cells::Sparse(keys) => (
-                keys.partition_point(|k| *k < first),
-                keys.partition_point(|k| *k <= last),
-            ),
+            Cells::Rows { start, x } => {
+                let (a, b) = (start[row] as usize, start[row + 1] as usize);
+                let xs = &x[a..b];
+                let (x0, x1) = (x0 as u64, x1 as u64);
+                (
+                    a + xs.partition_point(|&c| c < x0),
+                    a + xs.partition_point(|&c| c <= x1),
+                )
+            }
+            Cells::Sparse { keys, nx } => {
+                let first = (row * nx + x0) as u64;
+                let last = (row * nx + x1) as u64;
+                (
+                    keys.partition_point(|k| *k < first),
+                    keys.partition_point(|k| *k <= last),
+                )
+            }
         }
     }
 }
