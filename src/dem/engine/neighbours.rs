@@ -187,71 +187,102 @@ impl Simulation {
         let reach_extra = self.r_max + 0.5 * s_max + gap;
         let pr = &self.sph.pos_r;
         let sbody = &self.sph.body;
-        // The candidates j > i of sphere i (another body, within the cut), in any order.
-        // The rows' spans depend on the sphere's cell range alone: consecutive spheres (in
-        // Morton order, mostly in one cell) reuse them.
-        let near = |i: usize, out: &mut Vec<u32>, memo: &mut Spans| {
+        // The candidate pairs of sphere i (another body, within the cut) found from its
+        // side: a half stencil, the cells after its own in key order (z, y, x) and, in its
+        // own cell, the spheres after it. Every pair is found exactly once, from the sphere
+        // in the earlier cell: the cut is symmetric (the same sums either way) and each
+        // sphere's reach covers every cut it is part of. The rows' spans depend on the
+        // sphere's cells alone: consecutive spheres (in Morton order, mostly in one cell)
+        // reuse them. A pair is kept as (lower index, higher index) in one u64.
+        let near = |i: usize, out: &mut Vec<u64>, memo: &mut Spans| {
             let a = pr[i];
             let reach = a[3] + 0.5 * sskin[i] + reach_extra;
             let c0 = [0, 1, 2]
                 .map(|d| (((a[d] - reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
             let c1 = [0, 1, 2]
                 .map(|d| (((a[d] + reach - lo[d]) / h).floor().max(0.0) as usize).min(dims[d] - 1));
-            if memo.range != Some((c0, c1)) {
-                memo.range = Some((c0, c1));
+            let own = cell_of(&a);
+            if memo.range != Some((c0, c1, own)) {
+                memo.range = Some((c0, c1, own));
                 memo.spans.clear();
-                for cz in c0[2]..=c1[2] {
-                    for cy in c0[1]..=c1[1] {
+                let own_row = own[2] * dims[1] + own[1];
+                memo.own = index.span(own_row, own[0], own[0]);
+                for cz in own[2]..=c1[2] {
+                    let y0 = if cz == own[2] { own[1] } else { c0[1] };
+                    for cy in y0..=c1[1] {
                         let row = cz * dims[1] + cy;
-                        memo.spans.push(index.span(row, c0[0], c1[0]));
+                        if row == own_row {
+                            if own[0] < c1[0] {
+                                memo.spans.push(index.span(row, own[0] + 1, c1[0]));
+                            }
+                        } else {
+                            memo.spans.push(index.span(row, c0[0], c1[0]));
+                        }
                     }
+                }
+            }
+            let mut test = |j: usize| {
+                if sbody[j] == sbody[i] {
+                    return;
+                }
+                let b = pr[j];
+                let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+                let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
+                if dx * dx + dy * dy + dz * dz < cut * cut {
+                    let (p, q) = (i.min(j) as u64, i.max(j) as u64);
+                    out.push(p << 32 | q);
+                }
+            };
+            let (o0, o1) = memo.own;
+            for &j in &citems[o0..o1] {
+                if j as usize > i {
+                    test(j as usize);
                 }
             }
             for &(s0, s1) in &memo.spans {
                 for &j in &citems[s0..s1] {
-                    let j = j as usize;
-                    if j <= i || sbody[j] == sbody[i] {
-                        continue;
-                    }
-                    let b = pr[j];
-                    let (dx, dy, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-                    let cut = a[3] + b[3] + 0.5 * (sskin[i] + sskin[j]) + gap;
-                    if dx * dx + dy * dy + dz * dz < cut * cut {
-                        out.push(j as u32);
-                    }
+                    test(j as usize);
                 }
             }
         };
         // One flat list: spheres in runs of NEIGHBOUR_RUN, each run filling its own flat
-        // vector (no vector per sphere), each sphere's candidates sorted by j; the runs are
-        // then joined in order. The result depends on the spheres alone, not on the threads.
-        let run = |r: usize| -> (Vec<u32>, Vec<u32>) {
+        // vector of pairs, which are then put in order of their lower sphere (a counting
+        // sort) and each sphere's partners sorted. The result depends on the spheres
+        // alone, not on the threads.
+        let run = |r: usize| -> Vec<u64> {
             let (i0, i1) = (r * NEIGHBOUR_RUN, ((r + 1) * NEIGHBOUR_RUN).min(ns));
-            let mut counts = Vec::with_capacity(i1 - i0);
-            let mut items = Vec::with_capacity(16 * (i1 - i0));
+            let mut items = Vec::with_capacity(8 * (i1 - i0));
             let mut memo = Spans::default();
             for i in i0..i1 {
-                let s = items.len();
                 near(i, &mut items, &mut memo);
-                items[s..].sort_unstable();
-                counts.push((items.len() - s) as u32);
             }
-            (counts, items)
+            items
         };
         let nruns = ns.div_ceil(NEIGHBOUR_RUN);
-        let runs: Vec<(Vec<u32>, Vec<u32>)> = if self.threads == 1 {
+        let runs: Vec<Vec<u64>> = if self.threads == 1 {
             (0..nruns).map(run).collect()
         } else {
             (0..nruns).into_par_iter().map(run).collect()
         };
-        let mut nstart = Vec::with_capacity(ns + 1);
-        nstart.push(0u32);
-        let mut nlist = Vec::with_capacity(runs.iter().map(|r| r.1.len()).sum());
-        for (counts, items) in &runs {
-            for c in counts {
-                nstart.push(nstart[nstart.len() - 1] + c);
+        let mut nstart = vec![0u32; ns + 1];
+        for &pq in runs.iter().flatten() {
+            nstart[(pq >> 32) as usize + 1] += 1;
+        }
+        for k in 0..ns {
+            nstart[k + 1] += nstart[k];
+        }
+        let mut fill = nstart.clone();
+        let mut nlist = vec![0u32; nstart[ns] as usize];
+        for &pq in runs.iter().flatten() {
+            let p = (pq >> 32) as usize;
+            nlist[fill[p] as usize] = pq as u32;
+            fill[p] += 1;
+        }
+        for k in 0..ns {
+            let l = &mut nlist[nstart[k] as usize..nstart[k + 1] as usize];
+            if l.len() > 1 {
+                l.sort_unstable();
             }
-            nlist.extend_from_slice(items);
         }
         let list = |i: usize| &nlist[nstart[i] as usize..nstart[i + 1] as usize];
         // Blocks: contiguous runs of bodies (and their spheres) whose count depends only
@@ -587,10 +618,12 @@ enum Cells {
     Sparse { keys: Vec<u64>, nx: usize },
 }
 
-/// The spans of the rows of one cell range (reused while the range is the same).
+/// The spans of a sphere's own cell and of the cells after it in its cell range (reused
+/// while the cells are the same).
 #[derive(Default)]
 struct Spans {
-    range: Option<([usize; 3], [usize; 3])>,
+    range: Option<([usize; 3], [usize; 3], [usize; 3])>,
+    own: (usize, usize),
     spans: Vec<(usize, usize)>,
 }
 
