@@ -17,7 +17,10 @@
 //! general clumps, a run broken by one) go through the scalar code one at a time.
 //! `tests/dem_threads.rs` holds the scalar kernel's bits against these.
 
-use super::kernels::{body_forces, body_one, note, BodyChunk, BodyCtx, BodyReport, Rot};
+use super::kernels::{
+    body_forces, body_one, gather, note, place, sphere_walls, wall_mass, BodyChunk, BodyCtx,
+    BodyReport, ChunkSpheres, Rot,
+};
 use super::lanes::{cross, dot, Kernel, F4, V3, W};
 use super::Body;
 use crate::dem::geometry::{Vec3, WallContact};
@@ -69,6 +72,15 @@ fn bodies(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
     let mut k = 0;
     while k < n {
         let bidx = b0 + k;
+        if matches!(bodies[k].rot, Rot::Point) {
+            let e = k + bodies[k..]
+                .iter()
+                .position(|b| !matches!(b.rot, Rot::Point))
+                .unwrap_or(n - k);
+            points(ctx, &mut cs, &mut bodies[k..e], bidx, &mut wc, &mut rep);
+            k = e;
+            continue;
+        }
         if let Some(quad) = bodies[k..].first_chunk_mut::<W>() {
             if let Some(axis) = run_axis(quad) {
                 let mut ft = [(Vec3::zeros(), Vec3::zeros()); W];
@@ -95,6 +107,51 @@ fn bodies(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
         k += 1;
     }
     rep
+}
+
+/// A run of one-sphere bodies (`Rot::Point`): `body_forces` and `body_one` for such a
+/// body, the same operations in the same order, in a small loop of its own (out of line:
+/// in the large body function its values lived on the stack), the walls out of line too.
+#[inline(never)]
+fn points(
+    ctx: &BodyCtx,
+    cs: &mut ChunkSpheres,
+    bodies: &mut [Body],
+    b0: usize,
+    wc: &mut Vec<WallContact>,
+    rep: &mut BodyReport,
+) {
+    let dt = ctx.p.dt;
+    let mut moved = false;
+    for (kb, body) in bodies.iter_mut().enumerate() {
+        // body_forces
+        let mut f = ctx.p.gravity * body.mass;
+        let mut t = Vec3::zeros();
+        let s = body.first as usize;
+        let ls = s - cs.s0;
+        let a = std::mem::take(&mut cs.acc[ls]);
+        let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
+        let mask = ctx.wall_mask[s];
+        if mask != 0 && !ctx.walls.is_empty() {
+            let m_eff = wall_mass(body);
+            let pvw = (cs.pos_r[ls], cs.vel[ls], cs.omega[ls]);
+            sphere_walls(ctx, body, s, pvw, mask, m_eff, wc, &mut fs, &mut ts);
+        }
+        f += Vec3::from(fs);
+        t += Vec3::from(ts);
+        // body_one, one sphere at the centre
+        body.v += f * body.dt_m;
+        body.x += body.v * dt;
+        body.l += t * dt;
+        let sp2 = body.v.norm_squared();
+        let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
+        let vp = body.v + f * body.half_dt_m;
+        body.w = body.l * body.inv_inertia.x;
+        let wp = (body.l + t * (0.5 * dt)) * body.inv_inertia.x;
+        moved |= place(ctx, cs, s, body.x.into(), vp.into(), wp.into());
+        note(rep, b0 + kb, ok, sp2);
+    }
+    rep.moved |= moved;
 }
 
 #[inline(always)]

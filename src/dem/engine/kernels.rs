@@ -353,7 +353,12 @@ pub(super) struct BodyReport {
 
 /// Sum of sphere `s`'s contact forces and torques from the per-pair array.
 #[inline(always)]
-fn gather(ctx: &BodyCtx, s: usize, mut fs: [f64; 3], mut ts: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+pub(super) fn gather(
+    ctx: &BodyCtx,
+    s: usize,
+    mut fs: [f64; 3],
+    mut ts: [f64; 3],
+) -> ([f64; 3], [f64; 3]) {
     for &k in &ctx.jlist[ctx.jstart[s] as usize..ctx.jstart[s + 1] as usize] {
         if ctx.active[k as usize] == 0 {
             continue;
@@ -439,9 +444,8 @@ pub(super) fn body_forces(
         if mask != 0 && !ctx.walls.is_empty() {
             // Only `wall_forces` changes `body.walls`: computed at its first call, this
             // is the count from the last step.
-            let wall_m_eff =
-                *wall_m_eff.get_or_insert_with(|| body.mass / body.walls.len().max(1) as f64);
-            wall_forces(
+            let wall_m_eff = *wall_m_eff.get_or_insert_with(|| wall_mass(body));
+            sphere_walls(
                 ctx,
                 body,
                 s,
@@ -463,6 +467,35 @@ pub(super) fn body_forces(
         }
     }
     (f, t)
+}
+
+/// The mass each of a body's wall contacts is damped with: m / N, N its wall contacts of
+/// the last step (m / 1 = m exactly: no division for one contact or none).
+#[inline(always)]
+pub(super) fn wall_mass(body: &Body) -> f64 {
+    match body.walls.len() {
+        0 | 1 => body.mass,
+        n => body.mass / n as f64,
+    }
+}
+
+/// `wall_forces` out of line: only the spheres near a wall call it, and the body loops
+/// keep their values in registers without it (it runs at the x86-64 baseline also when
+/// called from the AVX body lanes: the same bits).
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+pub(super) fn sphere_walls(
+    ctx: &BodyCtx,
+    body: &mut Body,
+    s: usize,
+    pvw: ([f64; 4], [f64; 3], [f64; 3]),
+    mask: u64,
+    m_eff: f64,
+    wc: &mut Vec<WallContact>,
+    fs: &mut [f64; 3],
+    ts: &mut [f64; 3],
+) {
+    wall_forces(ctx, body, s, pvw, mask, m_eff, wc, fs, ts);
 }
 
 /// Writes sphere `s`'s new centre, velocity and spin; returns whether it moved more than

@@ -14,7 +14,7 @@
 //! (SSE2, f64×2 halves); `tests/dem_kernels.rs` compares it with the scalar kernel.
 
 use super::kernels::{pair_one, Geom, Job, PairCtx, PairOut, Sink};
-use crate::dem::contact::{History, PairLaw};
+use crate::dem::contact::History;
 use crate::dem::scene::Rolling;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -198,7 +198,7 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
         }
         for &k in &touching[q..m] {
             let k = k as usize;
-            pair_one(
+            pair_aside(
                 ctx,
                 k,
                 start + k,
@@ -211,6 +211,22 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
         r0 = r1;
     }
     worst
+}
+
+/// `pair_one` out of line, for the few pairs the lanes leave to the scalar law: kept out
+/// of the lanes' loop, whose values then stay in registers (compiled at the x86-64
+/// baseline even when called from the AVX lanes: the same bits either way).
+#[inline(never)]
+fn pair_aside<S: Sink>(
+    ctx: &PairCtx,
+    k: usize,
+    kk: usize,
+    sink: &mut S,
+    h: &mut History,
+    ac: &mut u8,
+    worst: &mut (f64, usize),
+) {
+    pair_one(ctx, k, kk, sink, h, ac, worst);
 }
 
 /// Four touching pairs (task indices `ks`, increasing) through the lanes; a pair the lanes
@@ -231,15 +247,34 @@ fn quad<S: Sink>(
     let kk: [usize; W] = std::array::from_fn(|l| start + ks[l]);
     let ii: [usize; W] = std::array::from_fn(|l| ctx.i[kk[l]] as usize);
     let jj: [usize; W] = std::array::from_fn(|l| ctx.j[kk[l]] as usize);
-    let lw: [&PairLaw; W] = std::array::from_fn(|l| {
-        &ctx.laws[ctx.material[ii[l]] as usize * ctx.p.nmat + ctx.material[jj[l]] as usize]
-    });
+    // The pair laws: one for all four lanes when they share it (always with one
+    // material), else gathered.
+    let li: [usize; W] = if ctx.p.nmat == 1 {
+        [0; W]
+    } else {
+        std::array::from_fn(|l| {
+            ctx.material[ii[l]] as usize * ctx.p.nmat + ctx.material[jj[l]] as usize
+        })
+    };
+    let one_law = li.iter().all(|&x| x == li[0]);
+    macro_rules! law {
+        ($f:ident) => {
+            if one_law {
+                F4::splat(ctx.laws[li[0]].$f)
+            } else {
+                F4(std::array::from_fn(|l| ctx.laws[li[l]].$f))
+            }
+        };
+    }
     let hs: [&History; W] = std::array::from_fn(|l| &hist[ks[l]]);
     macro_rules! lanes {
         ($e:expr) => {
             F4([$e(0), $e(1), $e(2), $e(3)])
         };
     }
+    // The rolling torque's history is read and written by EPSD only (the other models
+    // leave it as it is).
+    let epsd = matches!(ctx.p.rolling, Rolling::Epsd);
     let pa: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[ii[l]][c]));
     let pb: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[jj[l]][c]));
     let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
@@ -249,16 +284,20 @@ fn quad<S: Sink>(
     let vi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[ii[l]][c]));
     let vj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[jj[l]][c]));
     let xi: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].xi[c]));
-    let roll: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].roll[c]));
+    let roll: V3 = if epsd {
+        std::array::from_fn(|c| lanes!(|l: usize| hs[l].roll[c]))
+    } else {
+        [z; 3]
+    };
     let r_eff = lanes!(|l: usize| ctx.consts[kk[l]][0]);
     let m_eff = lanes!(|l: usize| ctx.m_eff(kk[l]));
-    let e_star = lanes!(|l: usize| lw[l].e_star);
-    let g_star = lanes!(|l: usize| lw[l].g_star);
-    let damp = lanes!(|l: usize| lw[l].damp);
-    let mu = lanes!(|l: usize| lw[l].mu);
-    let mu_r = lanes!(|l: usize| lw[l].mu_r);
-    let t_over_n = lanes!(|l: usize| lw[l].t_over_n);
-    let scalar: [bool; W] = std::array::from_fn(|l| lw[l].gamma > 0.0);
+    let e_star = law!(e_star);
+    let g_star = law!(g_star);
+    let damp = law!(damp);
+    let mu = law!(mu);
+    let mu_r = law!(mu_r);
+    let t_over_n = law!(t_over_n);
+    let scalar = law!(gamma).gt(z);
     let dt = F4::splat(ctx.p.dt);
     // Kinematics (`pair_one`).
     let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
@@ -384,7 +423,7 @@ fn quad<S: Sink>(
         // NaN one, which the scalar law turns inactive).
         let covered = !scalar[l] && delta.0[l] > 0.0;
         if !covered {
-            pair_one(ctx, k, kk, sink, &mut hist[k], &mut act[k], worst);
+            pair_aside(ctx, k, kk, sink, &mut hist[k], &mut act[k], worst);
             continue;
         }
         let rmin = ra.0[l].min(rb.0[l]);
@@ -393,7 +432,9 @@ fn quad<S: Sink>(
         }
         let h = &mut hist[k];
         h.xi = [xi[0].0[l], xi[1].0[l], xi[2].0[l]];
-        h.roll = [roll[0].0[l], roll[1].0[l], roll[2].0[l]];
+        if epsd {
+            h.roll = [roll[0].0[l], roll[1].0[l], roll[2].0[l]];
+        }
         act[k] = 1;
         ctx.count_group(kk);
         let o = PairOut {
