@@ -103,6 +103,12 @@ impl F4 {
     }
 }
 
+/// Four records (one per lane) as lanes of their components.
+#[inline(always)]
+fn transpose<const N: usize>(r: [[f64; N]; W]) -> [F4; N] {
+    std::array::from_fn(|c| F4(std::array::from_fn(|l| r[l][c])))
+}
+
 /// `m ? a : b` per lane.
 #[inline(always)]
 fn sel(m: [bool; W], a: F4, b: F4) -> F4 {
@@ -275,17 +281,18 @@ fn quad<S: Sink>(
     // The rolling torque's history is read and written by EPSD only (the other models
     // leave it as it is).
     let epsd = matches!(ctx.p.rolling, Rolling::Epsd);
-    let pa: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[ii[l]][c]));
-    let pb: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[jj[l]][c]));
+    // Each lane's record read whole (one load of a centre and radius), then transposed.
+    let pa: [F4; 4] = transpose(ii.map(|i| ctx.pos_r[i]));
+    let pb: [F4; 4] = transpose(jj.map(|j| ctx.pos_r[j]));
     let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
     let (ra, rb) = (pa[3], pb[3]);
-    let wi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.omega[ii[l]][c]));
-    let wj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.omega[jj[l]][c]));
-    let vi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[ii[l]][c]));
-    let vj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[jj[l]][c]));
-    let xi: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].xi[c]));
+    let wi: V3 = transpose(ii.map(|i| ctx.omega[i]));
+    let wj: V3 = transpose(jj.map(|j| ctx.omega[j]));
+    let vi: V3 = transpose(ii.map(|i| ctx.vel[i]));
+    let vj: V3 = transpose(jj.map(|j| ctx.vel[j]));
+    let xi: V3 = transpose(hs.map(|h| h.xi));
     let roll: V3 = if epsd {
-        std::array::from_fn(|c| lanes!(|l: usize| hs[l].roll[c]))
+        transpose(hs.map(|h| h.roll))
     } else {
         [z; 3]
     };
@@ -340,18 +347,29 @@ fn quad<S: Sink>(
     let fc = mu * fn_tot.pos();
     let fs2 = dot(&ft, &ft);
     let slide = fs2.gt(fc * fc);
-    let s = fc / fs2.sqrt();
     let gt = gn * t_over_n;
-    let xi = [
-        sel(slide, xi[0] * s, xi[0]),
-        sel(slide, xi[1] * s, xi[1]),
-        sel(slide, xi[2] * s, xi[2]),
-    ];
-    let ft = [
-        sel(slide, ft[0] * s, ft[0] - gt * vt[0]),
-        sel(slide, ft[1] * s, ft[1] - gt * vt[1]),
-        sel(slide, ft[2] * s, ft[2] - gt * vt[2]),
-    ];
+    // The Coulomb cut's square root and division only where a lane slides (the other
+    // lanes' outcome is the same either way).
+    let (xi, ft) = if slide.iter().any(|&b| b) {
+        let s = fc / fs2.sqrt();
+        (
+            [
+                sel(slide, xi[0] * s, xi[0]),
+                sel(slide, xi[1] * s, xi[1]),
+                sel(slide, xi[2] * s, xi[2]),
+            ],
+            [
+                sel(slide, ft[0] * s, ft[0] - gt * vt[0]),
+                sel(slide, ft[1] * s, ft[1] - gt * vt[1]),
+                sel(slide, ft[2] * s, ft[2] - gt * vt[2]),
+            ],
+        )
+    } else {
+        (
+            xi,
+            [ft[0] - gt * vt[0], ft[1] - gt * vt[1], ft[2] - gt * vt[2]],
+        )
+    };
     let f = [
         ft[0] - fn_tot * n[0],
         ft[1] - fn_tot * n[1],
@@ -395,12 +413,16 @@ fn quad<S: Sink>(
             let lim = mu_r * r_eff * f_rep;
             let m2 = dot(&m, &m);
             let cut = m2.gt(lim * lim);
-            let s = lim / m2.sqrt();
-            let m = [
-                sel(cut, m[0] * s, m[0]),
-                sel(cut, m[1] * s, m[1]),
-                sel(cut, m[2] * s, m[2]),
-            ];
+            let m = if cut.iter().any(|&b| b) {
+                let s = lim / m2.sqrt();
+                [
+                    sel(cut, m[0] * s, m[0]),
+                    sel(cut, m[1] * s, m[1]),
+                    sel(cut, m[2] * s, m[2]),
+                ]
+            } else {
+                m
+            };
             (m, m)
         }
     };
