@@ -134,7 +134,7 @@ fn points(
         let mask = ctx.wall_mask[s];
         if mask != 0 && !ctx.walls.is_empty() {
             let m_eff = wall_mass(body);
-            let pvw = (cs.pos_r[ls], cs.vel[ls], cs.omega[ls]);
+            let pvw = (&cs.pos_r[ls], &cs.vel[ls], &cs.omega[ls]);
             sphere_walls(ctx, body, s, pvw, mask, m_eff, wc, &mut fs, &mut ts);
         }
         f += Vec3::from(fs);

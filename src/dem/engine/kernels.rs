@@ -449,7 +449,7 @@ pub(super) fn body_forces(
                 ctx,
                 body,
                 s,
-                (cs.pos_r[ls], cs.vel[ls], cs.omega[ls]),
+                (&cs.pos_r[ls], &cs.vel[ls], &cs.omega[ls]),
                 mask,
                 wall_m_eff,
                 wc,
@@ -481,21 +481,23 @@ pub(super) fn wall_mass(body: &Body) -> f64 {
 
 /// `wall_forces` out of line: only the spheres near a wall call it, and the body loops
 /// keep their values in registers without it (it runs at the x86-64 baseline also when
-/// called from the AVX body lanes: the same bits).
+/// called from the AVX body lanes: the same bits). The sphere's state comes by reference,
+/// read from its arrays: a copy built on the stack by the caller and read back in wider
+/// loads stalled the store forwarding (a quarter of this function's samples).
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
 pub(super) fn sphere_walls(
     ctx: &BodyCtx,
     body: &mut Body,
     s: usize,
-    pvw: ([f64; 4], [f64; 3], [f64; 3]),
+    (p, v, w): (&[f64; 4], &[f64; 3], &[f64; 3]),
     mask: u64,
     m_eff: f64,
     wc: &mut Vec<WallContact>,
     fs: &mut [f64; 3],
     ts: &mut [f64; 3],
 ) {
-    wall_forces(ctx, body, s, pvw, mask, m_eff, wc, fs, ts);
+    wall_forces(ctx, body, s, (*p, *v, *w), mask, m_eff, wc, fs, ts);
 }
 
 /// Writes sphere `s`'s new centre, velocity and spin; returns whether it moved more than
