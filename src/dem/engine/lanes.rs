@@ -14,7 +14,7 @@
 //! (SSE2, f64×2 halves); `tests/dem_kernels.rs` compares it with the scalar kernel.
 
 use super::kernels::{pair_one, Geom, Job, PairCtx, PairOut, Sink};
-use crate::dem::contact::{History, PairLaw};
+use crate::dem::contact::History;
 use crate::dem::scene::Rolling;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -101,6 +101,12 @@ impl F4 {
     fn pos(self) -> F4 {
         F4(self.0.map(|x| if x > 0.0 { x } else { 0.0 }))
     }
+}
+
+/// Four records (one per lane) as lanes of their components.
+#[inline(always)]
+fn transpose<const N: usize>(r: [[f64; N]; W]) -> [F4; N] {
+    std::array::from_fn(|c| F4(std::array::from_fn(|l| r[l][c])))
 }
 
 /// `m ? a : b` per lane.
@@ -198,7 +204,7 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
         }
         for &k in &touching[q..m] {
             let k = k as usize;
-            pair_one(
+            pair_aside(
                 ctx,
                 k,
                 start + k,
@@ -211,6 +217,22 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
         r0 = r1;
     }
     worst
+}
+
+/// `pair_one` out of line, for the few pairs the lanes leave to the scalar law: kept out
+/// of the lanes' loop, whose values then stay in registers (compiled at the x86-64
+/// baseline even when called from the AVX lanes: the same bits either way).
+#[inline(never)]
+fn pair_aside<S: Sink>(
+    ctx: &PairCtx,
+    k: usize,
+    kk: usize,
+    sink: &mut S,
+    h: &mut History,
+    ac: &mut u8,
+    worst: &mut (f64, usize),
+) {
+    pair_one(ctx, k, kk, sink, h, ac, worst);
 }
 
 /// Four touching pairs (task indices `ks`, increasing) through the lanes; a pair the lanes
@@ -231,34 +253,58 @@ fn quad<S: Sink>(
     let kk: [usize; W] = std::array::from_fn(|l| start + ks[l]);
     let ii: [usize; W] = std::array::from_fn(|l| ctx.i[kk[l]] as usize);
     let jj: [usize; W] = std::array::from_fn(|l| ctx.j[kk[l]] as usize);
-    let lw: [&PairLaw; W] = std::array::from_fn(|l| {
-        &ctx.laws[ctx.material[ii[l]] as usize * ctx.p.nmat + ctx.material[jj[l]] as usize]
-    });
+    // The pair laws: one for all four lanes when they share it (always with one
+    // material), else gathered.
+    let li: [usize; W] = if ctx.p.nmat == 1 {
+        [0; W]
+    } else {
+        std::array::from_fn(|l| {
+            ctx.material[ii[l]] as usize * ctx.p.nmat + ctx.material[jj[l]] as usize
+        })
+    };
+    let one_law = li.iter().all(|&x| x == li[0]);
+    macro_rules! law {
+        ($f:ident) => {
+            if one_law {
+                F4::splat(ctx.laws[li[0]].$f)
+            } else {
+                F4(std::array::from_fn(|l| ctx.laws[li[l]].$f))
+            }
+        };
+    }
     let hs: [&History; W] = std::array::from_fn(|l| &hist[ks[l]]);
     macro_rules! lanes {
         ($e:expr) => {
             F4([$e(0), $e(1), $e(2), $e(3)])
         };
     }
-    let pa: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[ii[l]][c]));
-    let pb: [F4; 4] = std::array::from_fn(|c| lanes!(|l: usize| ctx.pos_r[jj[l]][c]));
+    // The rolling torque's history is read and written by EPSD only (the other models
+    // leave it as it is).
+    let epsd = matches!(ctx.p.rolling, Rolling::Epsd);
+    // Each lane's record read whole (one load of a centre and radius), then transposed.
+    let pa: [F4; 4] = transpose(ii.map(|i| ctx.pos_r[i]));
+    let pb: [F4; 4] = transpose(jj.map(|j| ctx.pos_r[j]));
     let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
     let (ra, rb) = (pa[3], pb[3]);
-    let wi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.omega[ii[l]][c]));
-    let wj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.omega[jj[l]][c]));
-    let vi: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[ii[l]][c]));
-    let vj: V3 = std::array::from_fn(|c| lanes!(|l: usize| ctx.vel[jj[l]][c]));
-    let xi: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].xi[c]));
-    let roll: V3 = std::array::from_fn(|c| lanes!(|l: usize| hs[l].roll[c]));
+    let wi: V3 = transpose(ii.map(|i| ctx.omega[i]));
+    let wj: V3 = transpose(jj.map(|j| ctx.omega[j]));
+    let vi: V3 = transpose(ii.map(|i| ctx.vel[i]));
+    let vj: V3 = transpose(jj.map(|j| ctx.vel[j]));
+    let xi: V3 = transpose(hs.map(|h| h.xi));
+    let roll: V3 = if epsd {
+        transpose(hs.map(|h| h.roll))
+    } else {
+        [z; 3]
+    };
     let r_eff = lanes!(|l: usize| ctx.consts[kk[l]][0]);
     let m_eff = lanes!(|l: usize| ctx.m_eff(kk[l]));
-    let e_star = lanes!(|l: usize| lw[l].e_star);
-    let g_star = lanes!(|l: usize| lw[l].g_star);
-    let damp = lanes!(|l: usize| lw[l].damp);
-    let mu = lanes!(|l: usize| lw[l].mu);
-    let mu_r = lanes!(|l: usize| lw[l].mu_r);
-    let t_over_n = lanes!(|l: usize| lw[l].t_over_n);
-    let scalar: [bool; W] = std::array::from_fn(|l| lw[l].gamma > 0.0);
+    let e_star = law!(e_star);
+    let g_star = law!(g_star);
+    let damp = law!(damp);
+    let mu = law!(mu);
+    let mu_r = law!(mu_r);
+    let t_over_n = law!(t_over_n);
+    let scalar = law!(gamma).gt(z);
     let dt = F4::splat(ctx.p.dt);
     // Kinematics (`pair_one`).
     let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
@@ -301,18 +347,29 @@ fn quad<S: Sink>(
     let fc = mu * fn_tot.pos();
     let fs2 = dot(&ft, &ft);
     let slide = fs2.gt(fc * fc);
-    let s = fc / fs2.sqrt();
     let gt = gn * t_over_n;
-    let xi = [
-        sel(slide, xi[0] * s, xi[0]),
-        sel(slide, xi[1] * s, xi[1]),
-        sel(slide, xi[2] * s, xi[2]),
-    ];
-    let ft = [
-        sel(slide, ft[0] * s, ft[0] - gt * vt[0]),
-        sel(slide, ft[1] * s, ft[1] - gt * vt[1]),
-        sel(slide, ft[2] * s, ft[2] - gt * vt[2]),
-    ];
+    // The Coulomb cut's square root and division only where a lane slides (the other
+    // lanes' outcome is the same either way).
+    let (xi, ft) = if slide.iter().any(|&b| b) {
+        let s = fc / fs2.sqrt();
+        (
+            [
+                sel(slide, xi[0] * s, xi[0]),
+                sel(slide, xi[1] * s, xi[1]),
+                sel(slide, xi[2] * s, xi[2]),
+            ],
+            [
+                sel(slide, ft[0] * s, ft[0] - gt * vt[0]),
+                sel(slide, ft[1] * s, ft[1] - gt * vt[1]),
+                sel(slide, ft[2] * s, ft[2] - gt * vt[2]),
+            ],
+        )
+    } else {
+        (
+            xi,
+            [ft[0] - gt * vt[0], ft[1] - gt * vt[1], ft[2] - gt * vt[2]],
+        )
+    };
     let f = [
         ft[0] - fn_tot * n[0],
         ft[1] - fn_tot * n[1],
@@ -356,12 +413,16 @@ fn quad<S: Sink>(
             let lim = mu_r * r_eff * f_rep;
             let m2 = dot(&m, &m);
             let cut = m2.gt(lim * lim);
-            let s = lim / m2.sqrt();
-            let m = [
-                sel(cut, m[0] * s, m[0]),
-                sel(cut, m[1] * s, m[1]),
-                sel(cut, m[2] * s, m[2]),
-            ];
+            let m = if cut.iter().any(|&b| b) {
+                let s = lim / m2.sqrt();
+                [
+                    sel(cut, m[0] * s, m[0]),
+                    sel(cut, m[1] * s, m[1]),
+                    sel(cut, m[2] * s, m[2]),
+                ]
+            } else {
+                m
+            };
             (m, m)
         }
     };
@@ -384,7 +445,7 @@ fn quad<S: Sink>(
         // NaN one, which the scalar law turns inactive).
         let covered = !scalar[l] && delta.0[l] > 0.0;
         if !covered {
-            pair_one(ctx, k, kk, sink, &mut hist[k], &mut act[k], worst);
+            pair_aside(ctx, k, kk, sink, &mut hist[k], &mut act[k], worst);
             continue;
         }
         let rmin = ra.0[l].min(rb.0[l]);
@@ -393,7 +454,9 @@ fn quad<S: Sink>(
         }
         let h = &mut hist[k];
         h.xi = [xi[0].0[l], xi[1].0[l], xi[2].0[l]];
-        h.roll = [roll[0].0[l], roll[1].0[l], roll[2].0[l]];
+        if epsd {
+            h.roll = [roll[0].0[l], roll[1].0[l], roll[2].0[l]];
+        }
         act[k] = 1;
         ctx.count_group(kk);
         let o = PairOut {
