@@ -371,6 +371,9 @@ struct Row {
     before: String,
     after: String,
     sims: String,
+    /// Simulations computed per stage: compare, recalibrate, the probes, the
+    /// recommendation's.
+    stages: [u64; 4],
     wall: String,
     ok: Result<(), String>,
 }
@@ -494,12 +497,25 @@ fn diagnose_case(case: &str, expect: Expect) -> Row {
         ),
         after,
         sims: format!("{} ({} asked for)", d["simulations"], d["runs"]),
+        stages: {
+            let mut k = [0u64; 4];
+            for (name, n) in d["simulations_by_stage"].as_object().into_iter().flatten() {
+                let i = match name.split(' ').next() {
+                    Some("compare") => 0,
+                    Some("recalibrate") => 1,
+                    Some("probe") => 2,
+                    _ => 3,
+                };
+                k[i] += n.as_u64().unwrap_or(0);
+            }
+            k
+        },
         wall: format!("{}", d["wall_seconds"]),
         ok,
     };
     eprintln!(
-        "{case}: {}\n  ranking {}\n  χ²/ν {} ; after the fix {} ; sims {} ; {} s ; {:?}",
-        row.verdict, row.ranking, row.before, row.after, row.sims, row.wall, row.ok
+        "{case}: {}\n  ranking {}\n  χ²/ν {} ; after the fix {} ; sims {} {:?} ; {} s ; {:?}",
+        row.verdict, row.ranking, row.before, row.after, row.sims, row.stages, row.wall, row.ok
     );
     row
 }
@@ -559,6 +575,18 @@ fn suite() {
                 Ok(()) => "yes".to_string(),
                 Err(e) => format!("**no**: {e}"),
             }
+        ));
+    }
+    t.push_str("\nSimulations computed per stage (the rest of those asked for came from the store): the comparison at the start, the re-calibration, the candidates' refits, the runs of the recommendation.\n\n| case | compare | recalibrate | probes | recommendation | total |\n|---|---|---|---|---|---|\n");
+    for r in &rows {
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            r.case,
+            r.stages[0],
+            r.stages[1],
+            r.stages[2],
+            r.stages[3],
+            r.stages.iter().sum::<u64>()
         ));
     }
     t.push_str(&format!(

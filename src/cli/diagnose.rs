@@ -169,8 +169,16 @@ fn human(spec: &crate::check::Spec, d: &diagnose::Diagnosis, plot: &str, wall: f
         s.push_str(&format!("to tell them apart: {}\n", r.sentence));
     }
     s.push_str(&format!(
-        "\n{} parameter points, {} simulations asked for ({} computed, the rest from the store), {:.0} s; plot: {plot}\n",
-        d.evaluations, d.runs, d.simulations, wall
+        "\n{} parameter points, {} simulations asked for ({} computed, the rest from the store: {}), {:.0} s; plot: {plot}\n",
+        d.evaluations,
+        d.runs,
+        d.simulations,
+        d.simulations_by_stage
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        wall
     ));
     s
 }

@@ -225,10 +225,8 @@ fn run_jobs(
         jobs,
         sim.progress,
     )?;
-    sim.computed.fetch_add(
-        done.iter().filter(|d| !d.cached).count(),
-        std::sync::atomic::Ordering::Relaxed,
-    );
+    sim.computed
+        .add(label, done.iter().filter(|d| !d.cached).count());
     Ok(done)
 }
 

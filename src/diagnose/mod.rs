@@ -32,8 +32,33 @@ pub struct Sim<'a> {
     /// [`compare::compare`] adds replicates at failing conditions up to this many.
     pub max_replicates: usize,
     pub progress: &'a (dyn Fn(Event) + Sync),
-    /// Simulations computed (not found in the store) so far.
-    pub computed: AtomicUsize,
+    /// Simulations computed (not found in the store) so far, in all and per stage.
+    pub computed: Computed,
+}
+
+/// Simulations computed (not found in the store): in all, and per stage label
+/// (`compare`, `recalibrate`, `probe EFFECT`, `separate MODEL`), in the order first met.
+#[derive(Default)]
+pub struct Computed {
+    total: AtomicUsize,
+    stages: std::sync::Mutex<IndexMap<String, usize>>,
+}
+
+impl Computed {
+    pub fn add(&self, stage: &str, n: usize) {
+        self.total
+            .fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+        if let Ok(mut m) = self.stages.lock() {
+            *m.entry(stage.to_string()).or_insert(0) += n;
+        }
+    }
+    pub fn total(&self) -> usize {
+        self.total.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    /// Per stage, in the order first met.
+    pub fn by_stage(&self) -> IndexMap<String, usize> {
+        self.stages.lock().map(|m| m.clone()).unwrap_or_default()
+    }
 }
 
 use crate::check::{Spec, Val};
@@ -137,6 +162,9 @@ pub struct Diagnosis {
     /// Simulations asked for (store hits included) and computed.
     pub runs: usize,
     pub simulations: usize,
+    /// Simulations computed per stage (`compare`, `recalibrate`, `probe EFFECT`,
+    /// `separate MODEL`).
+    pub simulations_by_stage: IndexMap<String, usize>,
 }
 
 /// Conditions used as a feed's size scale: particle-size variables.
@@ -464,7 +492,8 @@ pub fn diagnose(
         recommendation,
         evaluations,
         runs,
-        simulations: sim.computed.load(std::sync::atomic::Ordering::Relaxed),
+        simulations: sim.computed.total(),
+        simulations_by_stage: sim.computed.by_stage(),
     })
 }
 
@@ -655,6 +684,7 @@ fn probe(
     let extra = recalibrate::Extra {
         knob: fitted_knob,
         warm: warm.as_ref(),
+        lazy_start: Some(sim.replicates),
     };
     let fit = match recalibrate::refit(
         fit_spec,
