@@ -684,7 +684,6 @@ fn probe(
     let extra = recalibrate::Extra {
         knob: fitted_knob,
         warm: warm.as_ref(),
-        lazy_start: Some(sim.replicates),
     };
     let fit = match recalibrate::refit(
         fit_spec,

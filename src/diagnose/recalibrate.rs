@@ -133,13 +133,6 @@ pub struct Extra<'a> {
     /// each value).
     pub knob: Option<&'a Knob>,
     pub warm: Option<&'a Warm>,
-    /// With a global search and no known start: the start is simulated with at most
-    /// this many replicates per condition (the search's own replicate runs there), not
-    /// the held plan, and cannot be the best point, unless the search evaluates no
-    /// point with the held plan (then the start is, at the end). A candidate without an
-    /// "off" value starts at no model the diagnosis has seen: its start is not worth
-    /// the full plan.
-    pub lazy_start: Option<usize>,
 }
 
 /// What a search sees: z (one per measurement) at a coded point (the mean of the held
@@ -537,13 +530,8 @@ struct Fit<'a> {
     evaluated: Vec<(Vec<f64>, f64)>,
     ranges: Vec<Option<[f64; 2]>>,
     single_runs: usize,
-    /// Runs of a lazy start ([`Extra::lazy_start`]).
-    lazy_runs: usize,
     /// Plan means known without simulating (the warm start's start point).
     known: Vec<(Vec<f64>, Vec<Simulated>)>,
-    /// A known point whose means are not on the held plan ([`Extra::lazy_start`]): it
-    /// cannot be the best.
-    provisional: Option<Vec<f64>>,
     prior: Vec<(Vec<f64>, Vec<f64>)>,
     singles: Vec<(Vec<f64>, Vec<f64>)>,
     convergence: Convergence,
@@ -616,8 +604,7 @@ impl Objective for Fit<'_> {
         let z = self.z_of(&sims);
         let chi2 = ss(&z);
         self.evaluated.push((u.to_vec(), chi2));
-        let yardstick = self.provisional.as_deref() != Some(u);
-        if yardstick && self.best.as_ref().is_none_or(|b| chi2 < b.0) {
+        if self.best.as_ref().is_none_or(|b| chi2 < b.0) {
             self.best = Some((chi2, u.to_vec(), sims));
         }
         Ok(z)
@@ -754,24 +741,13 @@ pub fn refit(
         evaluated: Vec::new(),
         ranges: Vec::new(),
         single_runs: 0,
-        lazy_runs: 0,
         known: Vec::new(),
-        provisional: None,
         prior: extra.warm.map_or_else(Vec::new, |w| w.runs.clone()),
         singles: Vec::new(),
         convergence: Convergence::Local,
     };
     if let Some(s) = extra.warm.and_then(|w| w.start.clone()) {
         fit.known.push((u0.clone(), s));
-    }
-    if let (Some(r), true, true) = (extra.lazy_start, search.global(), fit.known.is_empty()) {
-        let first: Vec<usize> = fit.plan.iter().map(|&p| p.min(r.max(1))).collect();
-        let s0 = fit.spec_at(&u0)?;
-        let sims = compare::simulate_plan(&s0, start, sim, label, &first)?;
-        drop(s0);
-        fit.lazy_runs = compare::plan_runs(spec, &first);
-        fit.known.push((u0.clone(), sims));
-        fit.provisional = Some(u0.clone());
     }
     let sims0 = match fit.known.first() {
         Some(k) => k.1.clone(),
@@ -782,11 +758,6 @@ pub fn refit(
     };
     let first = compare::summarise_with(spec, start, &sims0, 0, Some(&fit.noise));
     let iterations = search.minimise(&mut fit, &u0)?;
-    if fit.best.is_none() && fit.provisional.take().is_some() {
-        // nothing on the held plan yet: the start, with it
-        fit.known.clear();
-        fit.z(&u0)?;
-    }
     let (u, sims) = match fit.best.take() {
         Some((_, u, s)) => (u, s),
         None => (u0, sims0),
@@ -800,8 +771,7 @@ pub fn refit(
         best,
         iterations,
         runs: fit.single_runs * compare::plan_runs(spec, &vec![1; spec.measurements.len()])
-            + fit.evaluations * compare::plan_runs(spec, &fit.plan)
-            + fit.lazy_runs,
+            + fit.evaluations * compare::plan_runs(spec, &fit.plan),
         evaluations: fit.evaluations.max(1),
         knob: fit.knob_value(&u),
         evaluated: fit.evaluated,
