@@ -32,7 +32,7 @@ use kernels::{
 };
 use nalgebra::UnitQuaternion;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 /// Why a run could not start or had to stop.
@@ -679,7 +679,7 @@ impl Simulation {
     /// Advances `n` steps (stops early at the first error).
     pub fn run_steps(&mut self, n: u64) -> Result<(), SimError> {
         let pool = Arc::clone(&self.pool);
-        pool.install(|| {
+        install_awake(&pool, self.threads, || {
             for _ in 0..n {
                 self.step_inner()?;
             }
@@ -766,7 +766,7 @@ impl Simulation {
             .filter(|s| *s > 0.0)
             .map(|s| self.time + s);
         let pool = Arc::clone(&self.pool);
-        let r = pool.install(|| {
+        let r = install_awake(&pool, self.threads, || {
             while self.time + 0.5 * self.p.dt < end {
                 self.step_inner()?;
                 if let (Some(t), Some(every)) = (next_snap, self.snapshot_every) {
@@ -1276,4 +1276,46 @@ impl Simulation {
         }
         Ok(())
     }
+}
+
+/// Runs `op` in the pool with its other workers kept awake: each polls the pool for work
+/// (`rayon::yield_now`) until `op` returns, instead of going to sleep after every pass of
+/// every step and being woken for the next (a wake-up per pass cost more than the pass:
+/// 13 583 context switches in a 5 000-step two-thread bench, docs/engine.md). Which
+/// worker runs which piece of a pass does not change any result.
+fn install_awake<R: Send>(
+    pool: &rayon::ThreadPool,
+    threads: usize,
+    op: impl FnOnce() -> R + Send,
+) -> R {
+    if threads <= 1 {
+        return pool.install(op);
+    }
+    struct Stop<'a>(&'a AtomicBool);
+    impl Drop for Stop<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
+    let stop = AtomicBool::new(false);
+    let started = AtomicUsize::new(0);
+    pool.scope(|scope| {
+        let _stop = Stop(&stop); // set when `op` returns or unwinds, so the scope ends
+        for _ in 1..threads {
+            scope.spawn(|_| {
+                started.fetch_add(1, Ordering::AcqRel);
+                while !stop.load(Ordering::Acquire) {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        std::hint::spin_loop();
+                    }
+                }
+            });
+        }
+        // The pollers must run on the other workers before `op` starts: a poller left in
+        // this worker's queue could be taken up by `op`'s own waits and never return.
+        while started.load(Ordering::Acquire) < threads - 1 {
+            std::hint::spin_loop();
+        }
+        op()
+    })
 }
