@@ -18,7 +18,7 @@
 //! `tests/dem_threads.rs` holds the scalar kernel's bits against these.
 
 use super::kernels::{
-    body_forces, body_one, gather, note, place, sphere_walls, wall_mass, BodyChunk, BodyCtx,
+    body_forces, body_one, gather, leap, note, place, sphere_walls, wall_mass, BodyChunk, BodyCtx,
     BodyReport, ChunkSpheres, Rot,
 };
 use super::lanes::{cross, dot, Kernel, F4, V3, W};
@@ -140,12 +140,7 @@ fn points(
         f += Vec3::from(fs);
         t += Vec3::from(ts);
         // body_one, one sphere at the centre
-        body.v += f * body.dt_m;
-        body.x += body.v * dt;
-        body.l += t * dt;
-        let sp2 = body.v.norm_squared();
-        let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
-        let vp = body.v + f * body.half_dt_m;
+        let (sp2, ok, vp) = leap(body, f, t, dt);
         body.w = body.l * body.inv_inertia.x;
         let wp = (body.l + t * (0.5 * dt)) * body.inv_inertia.x;
         moved |= place(ctx, cs, s, body.x.into(), vp.into(), wp.into());

@@ -539,6 +539,23 @@ pub(super) fn note(rep: &mut BodyReport, bidx: usize, ok: bool, sp2: f64) {
     }
 }
 
+/// The leapfrog of a body's centre and angular momentum under force `f` and torque `t`:
+/// its speed², whether its state is finite, and its velocity at the next force time.
+#[inline(always)]
+pub(super) fn leap(body: &mut Body, f: Vec3, t: Vec3, dt: f64) -> (f64, bool, Vec3) {
+    body.v += f * body.dt_m;
+    body.x += body.v * dt;
+    body.l += t * dt;
+    let sp2 = body.v.norm_squared();
+    // NaN and ±∞ propagate through the sum: one test instead of nine.
+    let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
+    // Spheres follow. The contact law sees velocities extrapolated to the next force
+    // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
+    // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
+    let vp = body.v + f * body.half_dt_m;
+    (sp2, ok, vp)
+}
+
 /// Integrates one body (leapfrog) under force `f` and torque `t` and places its spheres.
 #[inline(always)]
 pub(super) fn body_one(
@@ -551,16 +568,7 @@ pub(super) fn body_one(
 ) {
     let dt = ctx.p.dt;
     let point = matches!(body.rot, Rot::Point);
-    body.v += f * body.dt_m;
-    body.x += body.v * dt;
-    body.l += t * dt;
-    let sp2 = body.v.norm_squared();
-    // NaN and ±∞ propagate through the sum: one test instead of nine.
-    let ok = (body.x.sum() + body.v.sum() + body.l.sum()).is_finite();
-    // Spheres follow. The contact law sees velocities extrapolated to the next force
-    // time, v(t+dt) ≈ v(t+dt/2) + a dt/2, not the leapfrog half-step ones: this removes
-    // the half-step lag of the damping (restitution error 4 % → < 1 % at e = 0.2).
-    let vp = body.v + f * body.half_dt_m;
+    let (sp2, ok, vp) = leap(body, f, t, dt);
     if point {
         // One sphere at the centre: no rotation matrix (`turn` would return the
         // identity; reading it back from memory stalled the store forwarding).
