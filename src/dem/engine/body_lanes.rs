@@ -73,12 +73,10 @@ fn bodies(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
     while k < n {
         let bidx = b0 + k;
         if matches!(bodies[k].rot, Rot::Point) {
-            let e = k + bodies[k..]
-                .iter()
-                .position(|b| !matches!(b.rot, Rot::Point))
-                .unwrap_or(n - k);
-            points(ctx, &mut cs, &mut bodies[k..e], bidx, &mut wc, &mut rep);
-            k = e;
+            // The run's end is found by `points` as it goes: a scan ahead for it read
+            // every body twice, which cost 12 % of a 10 000-sphere pour once the bodies
+            // no longer fit the cache.
+            k += points(ctx, &mut cs, &mut bodies[k..], bidx, &mut wc, &mut rep);
             continue;
         }
         if let Some(quad) = bodies[k..].first_chunk_mut::<W>() {
@@ -109,9 +107,10 @@ fn bodies(ctx: &BodyCtx, c: BodyChunk) -> BodyReport {
     rep
 }
 
-/// A run of one-sphere bodies (`Rot::Point`): `body_forces` and `body_one` for such a
-/// body, the same operations in the same order, in a small loop of its own (out of line:
-/// in the large body function its values lived on the stack), the walls out of line too.
+/// The run of one-sphere bodies (`Rot::Point`) that starts `bodies`, up to the first other
+/// body: `body_forces` and `body_one` for such a body, the same operations in the same
+/// order, in a small loop of its own (out of line: in the large body function its values
+/// lived on the stack), the walls out of line too. Returns the run's length.
 #[inline(never)]
 fn points(
     ctx: &BodyCtx,
@@ -120,10 +119,15 @@ fn points(
     b0: usize,
     wc: &mut Vec<WallContact>,
     rep: &mut BodyReport,
-) {
+) -> usize {
     let dt = ctx.p.dt;
     let mut moved = false;
+    let mut run = bodies.len();
     for (kb, body) in bodies.iter_mut().enumerate() {
+        if !matches!(body.rot, Rot::Point) {
+            run = kb;
+            break;
+        }
         // body_forces
         let mut f = ctx.p.gravity * body.mass;
         let mut t = Vec3::zeros();
@@ -147,6 +151,7 @@ fn points(
         note(rep, b0 + kb, ok, sp2);
     }
     rep.moved |= moved;
+    run
 }
 
 #[inline(always)]

@@ -13,7 +13,7 @@
 //! enabled (f64×4, chosen at run time when the CPU has it) and at the x86-64 baseline
 //! (SSE2, f64×2 halves); `tests/dem_kernels.rs` compares it with the scalar kernel.
 
-use super::kernels::{pair_one, Geom, Job, PairCtx, PairOut, Sink};
+use super::kernels::{pair_one, Job, PairCtx, PairOut, Sink};
 use crate::dem::contact::History;
 use crate::dem::scene::Rolling;
 use std::ops::{Add, Div, Mul, Neg, Sub};
@@ -174,25 +174,19 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
     let (start, mut sink, hist, act) = job.parts();
     let sink = &mut sink;
     let mut worst = (0.0f64, usize::MAX);
-    let gap = ctx.p.gap;
     let mut touching = [0u32; RUN];
     let n = hist.len();
     let mut r0 = 0;
     while r0 < n {
         let r1 = (r0 + RUN).min(n);
-        // The contact test of the scalar kernel, its outcome kept as a list index instead
-        // of a branch (the branch mispredicts on about a third of the pairs).
-        let mut m = 0;
-        for k in r0..r1 {
-            let apart = Geom::of(ctx, start + k).apart(gap);
-            touching[m] = k as u32;
-            m += usize::from(!apart);
-            // A pair that was in contact and no longer is: clear its history (rare).
-            if (act[k] != 0) & apart {
-                hist[k] = History::default();
-                act[k] = 0;
-            }
-        }
+        let m = touching_of(
+            ctx,
+            start,
+            r0,
+            &mut hist[r0..r1],
+            &mut act[r0..r1],
+            &mut touching,
+        );
         let mut q = 0;
         while q + W <= m {
             let mut ks = [0usize; W];
@@ -217,6 +211,48 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
         r0 = r1;
     }
     worst
+}
+
+/// The contact test of the scalar kernel (`Geom::apart`) over the task's pairs `r0 ..
+/// r0 + act.len()` (at most `RUN`), whose `hist` and `act` are given: the touching ones'
+/// task indices are written to `touching` in order, their count returned. The outcome is
+/// kept as a list index instead of a branch (the branch mispredicts on about a third of
+/// the pairs); a pair that was in contact and no longer is has its history cleared (rare).
+/// Out of line, over zipped slices: inside the lanes' function this loop kept its values
+/// on the stack and checked five bounds a pair, and took 47 % of that function's samples
+/// in a 10 000-sphere pour.
+#[inline(never)]
+fn touching_of(
+    ctx: &PairCtx,
+    start: usize,
+    r0: usize,
+    hist: &mut [History],
+    act: &mut [u8],
+    touching: &mut [u32; RUN],
+) -> usize {
+    let gap = ctx.p.gap;
+    let n = act.len();
+    let (ii, jj) = (
+        &ctx.i[start + r0..start + r0 + n],
+        &ctx.j[start + r0..start + r0 + n],
+    );
+    let pos = ctx.pos_r;
+    let mut m = 0;
+    for (k, (((&i, &j), a), h)) in ii.iter().zip(jj).zip(act.iter_mut()).zip(hist).enumerate() {
+        let (pa, pb) = (pos[i as usize], pos[j as usize]);
+        let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
+        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let c = pa[3] + pb[3] + gap;
+        let apart = (d2 >= c * c) | (d2 == 0.0);
+        // m ≤ k < RUN (a power of two): the mask drops the bounds check, not an index.
+        touching[m & (RUN - 1)] = (r0 + k) as u32;
+        m += usize::from(!apart);
+        if (*a != 0) & apart {
+            *h = History::default();
+            *a = 0;
+        }
+    }
+    m
 }
 
 /// `pair_one` out of line, for the few pairs the lanes leave to the scalar law: kept out
