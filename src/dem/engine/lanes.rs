@@ -154,7 +154,7 @@ pub(super) fn pair_kernel_lanes<S: Sink>(
         #[cfg(target_arch = "x86_64")]
         #[allow(unsafe_code)]
         Kernel::Avx => unsafe { run_avx(ctx, job) },
-        _ => runs(ctx, job),
+        _ => runs::<S, false>(ctx, job),
     }
 }
 
@@ -166,11 +166,11 @@ pub(super) fn pair_kernel_lanes<S: Sink>(
 #[target_feature(enable = "avx")]
 #[allow(unsafe_code)]
 unsafe fn run_avx<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
-    runs(ctx, job)
+    runs::<S, true>(ctx, job)
 }
 
 #[inline(always)]
-fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
+fn runs<S: Sink, const AVX: bool>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
     let (start, mut sink, hist, act) = job.parts();
     let sink = &mut sink;
     let mut worst = (0.0f64, usize::MAX);
@@ -179,14 +179,17 @@ fn runs<S: Sink>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
     let mut r0 = 0;
     while r0 < n {
         let r1 = (r0 + RUN).min(n);
-        let m = touching_of(
-            ctx,
-            start,
-            r0,
-            &mut hist[r0..r1],
-            &mut act[r0..r1],
-            &mut touching,
-        );
+        let (h, a) = (&mut hist[r0..r1], &mut act[r0..r1]);
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        let m = if AVX {
+            // SAFETY: `AVX` is true only in `run_avx`, which runs where the CPU has AVX.
+            unsafe { touching_avx(ctx, start, r0, h, a, &mut touching) }
+        } else {
+            touching_of(ctx, start, r0, h, a, &mut touching)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let m = touching_of(ctx, start, r0, h, a, &mut touching);
         let mut q = 0;
         while q + W <= m {
             let mut ks = [0usize; W];
@@ -239,18 +242,148 @@ fn touching_of(
     let pos = ctx.pos_r;
     let mut m = 0;
     for (k, (((&i, &j), a), h)) in ii.iter().zip(jj).zip(act.iter_mut()).zip(hist).enumerate() {
-        let (pa, pb) = (pos[i as usize], pos[j as usize]);
-        let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
-        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        let c = pa[3] + pb[3] + gap;
-        let apart = (d2 >= c * c) | (d2 == 0.0);
-        // m ≤ k < RUN (a power of two): the mask drops the bounds check, not an index.
-        touching[m & (RUN - 1)] = (r0 + k) as u32;
-        m += usize::from(!apart);
-        if (*a != 0) & apart {
-            *h = History::default();
-            *a = 0;
+        let apart = apart(&pos[i as usize], &pos[j as usize], gap);
+        note_touching(touching, &mut m, r0 + k, apart, a, h);
+    }
+    m
+}
+
+/// `Geom::apart` of spheres `[x, y, z, r]` `pa`, `pb`: the same operations.
+#[inline(always)]
+fn apart(pa: &[f64; 4], pb: &[f64; 4], gap: f64) -> bool {
+    let d = [pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]];
+    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let c = pa[3] + pb[3] + gap;
+    (d2 >= c * c) | (d2 == 0.0)
+}
+
+/// Lists pair `k` in `touching` at `*m` and counts it if not `apart`; clears the history
+/// of a pair that was in contact and no longer is.
+#[inline(always)]
+fn note_touching(
+    touching: &mut [u32; RUN],
+    m: &mut usize,
+    k: usize,
+    apart: bool,
+    a: &mut u8,
+    h: &mut History,
+) {
+    // *m ≤ k − r0 < RUN (a power of two): the mask drops the bounds check, not an index.
+    touching[*m & (RUN - 1)] = k as u32;
+    *m += usize::from(!apart);
+    if (*a != 0) & apart {
+        *h = History::default();
+        *a = 0;
+    }
+}
+
+/// For each 4-bit mask of kept lanes: the kept lanes' numbers, packed to the front.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+const PACK: [std::arch::x86_64::__m128i; 16] = {
+    let mut t = [[0i32; 4]; 16];
+    let mut b = 0;
+    while b < 16 {
+        let (mut l, mut m) = (0, 0);
+        while l < 4 {
+            if b >> l & 1 != 0 {
+                t[b][m] = l;
+                m += 1;
+            }
+            l += 1;
         }
+        b += 1;
+    }
+    // SAFETY: an `__m128i` is four i32, any bits.
+    unsafe { std::mem::transmute::<[[i32; 4]; 16], [std::arch::x86_64::__m128i; 16]>(t) }
+};
+
+/// `touching_of` four pairs at a time in AVX registers, with the same bits: per pair one
+/// load of each sphere's `[x, y, z, r]`, the difference `b + (−a)` in x, y, z (IEEE
+/// `b − a` is `b + (−a)`) and the sum `b₃ + a₃` (= `a₃ + b₃`) in the fourth lane, plus
+/// `[0, 0, 0, gap]`, squared (adding +0 to x, y, z changes at most the sign of a zero,
+/// which the square drops); the four squares transposed, `d² = (x² + y²) + z²` as in the
+/// scalar test, compared with `(r_a + r_b + gap)²`. Nothing is fused: only AVX is enabled.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[allow(unsafe_code)]
+unsafe fn touching_avx(
+    ctx: &PairCtx,
+    start: usize,
+    r0: usize,
+    hist: &mut [History],
+    act: &mut [u8],
+    touching: &mut [u32; RUN],
+) -> usize {
+    use std::arch::x86_64::*;
+    let n = act.len();
+    let base = start + r0;
+    let (ii, jj) = (&ctx.i[base..base + n], &ctx.j[base..base + n]);
+    let pos = ctx.pos_r;
+    let neg = _mm256_castsi256_pd(_mm256_set_epi64x(0, i64::MIN, i64::MIN, i64::MIN));
+    let g = _mm256_set_pd(ctx.p.gap, 0.0, 0.0, 0.0);
+    let zero = _mm256_setzero_pd();
+    let mut m = 0;
+    let quads = ii
+        .chunks_exact(4)
+        .zip(jj.chunks_exact(4))
+        .zip(act.chunks_exact_mut(4).zip(hist.chunks_exact_mut(4)));
+    for (q, ((i4, j4), (a4, h4))) in quads.enumerate() {
+        let k = r0 + 4 * q;
+        let sq = |l: usize| {
+            let (a, b) = (&pos[i4[l] as usize], &pos[j4[l] as usize]);
+            // SAFETY: `a` and `b` are four f64 each; unaligned loads.
+            let (va, vb) = unsafe { (_mm256_loadu_pd(a.as_ptr()), _mm256_loadu_pd(b.as_ptr())) };
+            let e = _mm256_add_pd(_mm256_add_pd(vb, _mm256_xor_pd(va, neg)), g);
+            _mm256_mul_pd(e, e)
+        };
+        let (s0, s1, s2, s3) = (sq(0), sq(1), sq(2), sq(3));
+        let t0 = _mm256_unpacklo_pd(s0, s1);
+        let t1 = _mm256_unpackhi_pd(s0, s1);
+        let t2 = _mm256_unpacklo_pd(s2, s3);
+        let t3 = _mm256_unpackhi_pd(s2, s3);
+        let x = _mm256_permute2f128_pd::<0x20>(t0, t2);
+        let z = _mm256_permute2f128_pd::<0x31>(t0, t2);
+        let y = _mm256_permute2f128_pd::<0x20>(t1, t3);
+        let c = _mm256_permute2f128_pd::<0x31>(t1, t3);
+        let d2 = _mm256_add_pd(_mm256_add_pd(x, y), z);
+        let apart = _mm256_or_pd(
+            _mm256_cmp_pd::<_CMP_GE_OQ>(d2, c),
+            _mm256_cmp_pd::<_CMP_EQ_OQ>(d2, zero),
+        );
+        let bits = _mm256_movemask_pd(apart) as usize;
+        // The touching ones listed in order: four indices stored at once (the room past
+        // `RUN` takes what a run's last quad writes beyond its count), `m` advanced by
+        // their number.
+        let keep = !bits & 15;
+        let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), PACK[keep]);
+        // (`m ≤ k − r0 ≤ RUN − 4`: the slice is always in bounds.)
+        let slot = &mut touching[m..m + 4];
+        // SAFETY: `slot` holds four u32; an unaligned store.
+        unsafe { _mm_storeu_si128(slot.as_mut_ptr().cast(), idx) };
+        m += (0x4332_3221_3221_2110_u64 >> (4 * keep) & 15) as usize; // popcount of keep
+                                                                      // A pair that was in contact and is now apart (rare): its history cleared.
+        let was = a4
+            .iter()
+            .enumerate()
+            .fold(0, |w, (l, &x)| w | (usize::from(x != 0) << l));
+        if was & bits != 0 {
+            for l in 0..4 {
+                if (was & bits) >> l & 1 != 0 {
+                    h4[l] = History::default();
+                    a4[l] = 0;
+                }
+            }
+        }
+    }
+    let done = n - n % 4;
+    let gap = ctx.p.gap;
+    for k in done..n {
+        let apart = apart(&pos[ii[k] as usize], &pos[jj[k] as usize], gap);
+        note_touching(touching, &mut m, r0 + k, apart, &mut act[k], &mut hist[k]);
     }
     m
 }
