@@ -363,6 +363,13 @@ pub struct Simulation {
     acc: Vec<[f64; 6]>,
     need_rebuild: bool,
     rebuilds: u64,
+    /// The body pass's chunks (`cut_bodies`) and the (rebuilds, bodies, spheres) they were
+    /// cut for.
+    #[allow(clippy::type_complexity)]
+    body_cuts: (
+        Option<(u64, usize, usize)>,
+        Vec<(usize, usize, usize, usize)>,
+    ),
     /// Wall seconds spent in the neighbour rebuild, the pair pass and the body pass (for
     /// `calib bench`; read nowhere in the step).
     pass_s: [f64; 3],
@@ -434,6 +441,7 @@ impl Simulation {
             acc: Vec::new(),
             need_rebuild: true,
             rebuilds: 0,
+            body_cuts: (None, Vec::new()),
             pass_s: [0.0; 3],
             factories,
             created_mass: 0.0,
@@ -831,7 +839,10 @@ impl Simulation {
         if self.need_rebuild {
             self.rebuild();
         }
-        self.update_walls();
+        // Fixed walls stand where `new` put them: recomputed only where one moves.
+        if self.walls.iter().any(|w| w.motion.is_some()) {
+            self.update_walls();
+        }
         let t1 = std::time::Instant::now();
         self.pair_pass()?;
         let t2 = std::time::Instant::now();
@@ -1167,27 +1178,14 @@ impl Simulation {
         // more than one thread (each body's update reads only its own spheres' sums, the
         // stored cross-block forces and its walls, so any cut gives the same bits).
         let ns_all = self.sph.pos_r.len();
-        let target = if self.threads == 1 {
-            usize::MAX
-        } else {
-            ns_all.div_ceil(self.threads * 8).max(128)
-        };
-        let mut cuts: Vec<(usize, usize, usize, usize)> = Vec::new();
-        for blk in &self.pairs.blocks {
-            if self.threads == 1 {
-                // One thread: the blocks whole (the same cut as the loop below gives).
-                cuts.push((blk.b0, blk.b1, blk.s0, blk.s1));
-                continue;
-            }
-            let (mut b0, mut s0) = (blk.b0, blk.s0);
-            for b in blk.b0..blk.b1 {
-                let end = self.bodies[b].first as usize + self.bodies[b].count as usize;
-                if end - s0 >= target || b + 1 == blk.b1 {
-                    cuts.push((b0, b + 1, s0, end));
-                    (b0, s0) = (b + 1, end);
-                }
-            }
+        // The cuts change only with the bodies' layout, which changes only at a rebuild
+        // (insertions and removals ask for one): kept until then, as walking every body
+        // for them each step cost 7.6 % of a two-thread 10 000-sphere pour.
+        let key = (self.rebuilds, nb, ns_all);
+        if self.body_cuts.0 != Some(key) {
+            self.body_cuts = (Some(key), self.cut_bodies(ns_all));
         }
+        let cuts = std::mem::take(&mut self.body_cuts.1);
         let mut chunks = Vec::with_capacity(cuts.len());
         {
             let mut bodies: &mut [Body] = &mut self.bodies;
@@ -1257,6 +1255,7 @@ impl Simulation {
                 .map(|c| body_kernel(&ctx, c))
                 .reduce(BodyReport::default, merge)
         };
+        self.body_cuts.1 = cuts;
         if let Some((b, what)) = rep.bad {
             return Err(self.unstable(vec![self.bodies[b].id], what));
         }
@@ -1275,6 +1274,35 @@ impl Simulation {
             self.need_rebuild = true;
         }
         Ok(())
+    }
+}
+
+impl Simulation {
+    /// The body pass's chunks `(b0, b1, s0, s1)`: the blocks, cut further with more than
+    /// one thread into runs of about `ns_all / (8 threads)` spheres, at any body.
+    fn cut_bodies(&self, ns_all: usize) -> Vec<(usize, usize, usize, usize)> {
+        let target = if self.threads == 1 {
+            usize::MAX
+        } else {
+            ns_all.div_ceil(self.threads * 8).max(128)
+        };
+        let mut cuts = Vec::new();
+        for blk in &self.pairs.blocks {
+            if self.threads == 1 {
+                // One thread: the blocks whole (the same cut as the loop below gives).
+                cuts.push((blk.b0, blk.b1, blk.s0, blk.s1));
+                continue;
+            }
+            let (mut b0, mut s0) = (blk.b0, blk.s0);
+            for b in blk.b0..blk.b1 {
+                let end = self.bodies[b].first as usize + self.bodies[b].count as usize;
+                if end - s0 >= target || b + 1 == blk.b1 {
+                    cuts.push((b0, b + 1, s0, end));
+                    (b0, s0) = (b + 1, end);
+                }
+            }
+        }
+        cuts
     }
 }
 
