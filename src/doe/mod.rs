@@ -156,6 +156,29 @@ impl Range {
     pub fn half(&self) -> f64 {
         0.5 * (self.high - self.low)
     }
+    /// Coded → natural, centre + coded · half-range, with the ends exact: coded ±1 is
+    /// `high` / `low` itself (the formula can land an ulp outside the range, which the
+    /// range check of `calib sim --set` then refuses).
+    pub fn natural(&self, coded: f64) -> f64 {
+        if coded == -1.0 {
+            self.low
+        } else if coded == 1.0 {
+            self.high
+        } else {
+            self.center() + coded * self.half()
+        }
+    }
+    /// Natural → coded, (x − centre) / half-range, with the ends exact (`natural`'s
+    /// inverse there).
+    pub fn coded(&self, x: f64) -> f64 {
+        if x == self.low {
+            -1.0
+        } else if x == self.high {
+            1.0
+        } else {
+            (x - self.center()) / self.half()
+        }
+    }
 }
 
 /// Checks that `ranges` has one finite, non-degenerate range per factor.
@@ -185,7 +208,7 @@ pub fn to_natural(coded: &[f64], ranges: &[Range]) -> Vec<f64> {
     coded
         .iter()
         .zip(ranges)
-        .map(|(c, r)| r.center() + c * r.half())
+        .map(|(c, r)| r.natural(*c))
         .collect()
 }
 
@@ -194,7 +217,7 @@ pub fn to_coded(natural: &[f64], ranges: &[Range]) -> Vec<f64> {
     natural
         .iter()
         .zip(ranges)
-        .map(|(x, r)| (x - r.center()) / r.half())
+        .map(|(x, r)| r.coded(*x))
         .collect()
 }
 
@@ -241,6 +264,30 @@ mod tests {
         assert!((nat[0] - 0.3).abs() < 1e-12 && (nat[1] - 0.475).abs() < 1e-12);
         let back = to_coded(&nat, &r);
         assert!((back[0] + 1.0).abs() < 1e-12 && (back[1] - 0.5).abs() < 1e-12);
+    }
+
+    /// The sugarcane spec's ranges: the formula puts coded −1 of [0.1, 0.5] at
+    /// 0.09999999999999998, below the range; the ends are exact (bit for bit).
+    #[test]
+    fn coded_ends_are_the_range_ends() {
+        let r = Range::new(0.1, 0.5);
+        assert!(
+            r.center() - r.half() < 0.1,
+            "the formula's value is below the range"
+        );
+        for (lo, hi) in [
+            (0.1, 0.5),
+            (0.05, 0.15),
+            (0.2, 0.4),
+            (0.3, 0.7),
+            (1e-3, 0.8),
+        ] {
+            let r = [Range::new(lo, hi)];
+            assert_eq!(to_natural(&[-1.0], &r)[0], lo);
+            assert_eq!(to_natural(&[1.0], &r)[0], hi);
+            assert_eq!(to_coded(&[lo], &r)[0], -1.0);
+            assert_eq!(to_coded(&[hi], &r)[0], 1.0);
+        }
     }
 
     #[test]

@@ -238,7 +238,7 @@ fn traces(fit: &Fit, factors: &[String], ranges: &[crate::doe::Range], at: &[f64
                     };
                     y.is_finite().then(|| TracePoint {
                         coded: c,
-                        natural: ranges.get(k).map_or(c, |r| r.center() + c * r.half()),
+                        natural: ranges.get(k).map_or(c, |r| r.natural(c)),
                         predicted: y,
                         ci: se.map(|s| [y - s, y + s]),
                     })

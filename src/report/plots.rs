@@ -722,7 +722,7 @@ fn slice_grid(fit: &Fit, s: &Slice) -> Res<Vec<Vec<f64>>> {
 
 /// The natural value of a coded one over `r`.
 fn natural(coded: f64, r: &crate::doe::Range) -> f64 {
-    r.center() + coded * r.half()
+    r.natural(coded)
 }
 
 /// The coded value of grid position k (0 ..= N, fractions allowed).
@@ -935,8 +935,8 @@ fn contour(fit: &Fit, c: &Slice) -> Res<String> {
         let ink = |p: (f64, f64)| {
             let mut x = c.at.to_vec();
             let (i, j) = c.ij;
-            x[i] = (p.0 - ri.center()) / ri.half();
-            x[j] = (p.1 - rj.center()) / rj.half();
+            x[i] = ri.coded(p.0);
+            x[j] = rj.coded(p.1);
             // White on the dark lower bands, black on the light upper ones.
             if 2 * bands.of(stats::predict(fit, &x)) + 1 < bands.count() {
                 WHITE
