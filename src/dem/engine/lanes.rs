@@ -11,7 +11,7 @@
 //! run — go through the scalar `pair_one`. The forces reach the sink in pair order, as in
 //! the scalar kernel. The lane code is plain Rust on `[f64; 4]`, compiled twice: with AVX
 //! enabled (f64×4, chosen at run time when the CPU has it) and at the x86-64 baseline
-//! (SSE2, f64×2 halves); `tests/dem_kernels.rs` compares it with the scalar kernel.
+//! (SSE2, f64×2 halves); `tests/dem_threads.rs` compares it with the scalar kernel.
 
 use super::kernels::{pair_one, Job, PairCtx, PairOut, Sink};
 use crate::dem::contact::{rolling_coefficient, History};
