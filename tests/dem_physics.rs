@@ -792,3 +792,54 @@ fn a_cohesive_cluster_at_rest_does_not_chatter_under_constant_torque() {
         "|ω| up to {worst} rad/s; one uncapped flip {flip}"
     );
 }
+
+/// Constant-torque rolling friction on an incline (tilted gravity). Above tan θ = μr the
+/// sphere rolls down at a = 5/7 g (sin θ − μr cos θ) (torque μr R Fn about the contact, no
+/// slip; within 3 %). Below it, where the law is its slow-speed dashpot, the sphere creeps
+/// no faster than the dashpot's balance with gravity: c ω = m g sin θ R with c = I / (2 dt),
+/// v = ω R = 5 g sin θ dt (a discretisation speed: it goes with dt), to 2 % (seen 0.14 %).
+#[test]
+fn constant_torque_on_an_incline_rolls_above_and_creeps_below_mu_r() {
+    let mu_r = 0.2;
+    for (tan, rolls) in [(0.8 * mu_r, false), (1.5 * mu_r, true)] {
+        let th = f64::atan(tan);
+        let cm = ContactModel {
+            rolling: Rolling::ConstantTorque,
+            jkr: false,
+        };
+        let g = [9.81 * th.sin(), 0.0, -9.81 * th.cos()];
+        let mut s = scene(
+            interaction(0.3, 0.9, mu_r, 0.0),
+            cm,
+            Shape::Sphere { radius: R },
+            vec![plane(None)],
+            g,
+        );
+        s.particles = vec![place([0.0, 0.0, R * (1.0 - 1e-4)], [0.0; 3], [0.0; 3])];
+        let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+        let dt = sim.time_step();
+        let n = (0.05 / dt) as u64;
+        sim.run_steps(n).unwrap();
+        let (t1, v1) = (sim.time(), sim.bodies()[0].velocity.x);
+        sim.run_steps(n).unwrap();
+        let (t2, v2) = (sim.time(), sim.bodies()[0].velocity.x);
+        if rolls {
+            let a = (v2 - v1) / (t2 - t1);
+            let want = 5.0 / 7.0 * 9.81 * (th.sin() - mu_r * th.cos());
+            assert!(
+                (a / want - 1.0).abs() < 0.03,
+                "tan θ = {tan}: {a} vs {want}"
+            );
+        } else {
+            let creep = 5.0 * 9.81 * th.sin() * dt;
+            assert!(
+                (v2 / creep - 1.0).abs() < 0.02,
+                "tan θ = {tan}: v {v2} vs creep {creep}"
+            );
+            assert!(
+                (v2 - v1).abs() < 1e-3 * creep,
+                "tan θ = {tan}: accelerating {v1} → {v2}"
+            );
+        }
+    }
+}
