@@ -106,7 +106,6 @@ fn kin(delta: f64, vn: f64) -> Kin {
         wrel: [0.0; 3],
         r_eff: R / 2.0,
         m_eff: 1e-6,
-        roll_c: 1e12,
     }
 }
 
@@ -676,119 +675,5 @@ fn torque_free_rod_keeps_l_energy_and_axial_spin() {
     assert!(
         (b1.angular_velocity - b0.angular_velocity).norm() > 0.1 * b0.angular_velocity.norm(),
         "ω should precess"
-    );
-}
-
-/// Constant-torque rolling friction below the speed where one step of its torque would
-/// reverse the spin is a dashpot that takes half of it: |Tr| = min(μr R* F, ½ I |ωt| / dt)
-/// for one contact on a wall (`contact::rolling_coefficient`; docs/engine.md). Contact
-/// level, exact to rounding (1e-12 relative).
-#[test]
-fn constant_torque_takes_at_most_half_the_relative_spin_per_step() {
-    let l = law(0.5, 0.5, 0.3, 0.0);
-    let inertia = 0.4 * RHO * 4.0 / 3.0 * PI * R.powi(5);
-    let dt = 1e-5;
-    for w in [1e-6, 1e-2, 1.0, 1e2, 1e4] {
-        let mut k = kin(1e-5, 0.0);
-        k.wrel = [0.0, w, 0.0];
-        k.roll_c = 1.0 / inertia;
-        let (_, tr) = evaluate(&l, Rolling::ConstantTorque, &k, &mut History::default(), dt);
-        let full = 0.3 * k.r_eff * 4.0 / 3.0 * e_star() * (k.r_eff * 1e-5f64).sqrt() * 1e-5;
-        let want = full.min(0.5 * inertia * w / dt);
-        // The torque opposes ω: the law's μr R* F above the cap's speed, ½ I ω / dt below.
-        assert!(tr[1] < 0.0 && tr[0] == 0.0 && tr[2] == 0.0, "{tr:?}");
-        assert!(
-            (-tr[1] / want - 1.0).abs() < 1e-12,
-            "ω {w}: {} vs {want}",
-            -tr[1]
-        );
-        assert!(
-            -tr[1] * dt / inertia <= 0.5 * w * (1.0 + 1e-12),
-            "ω {w} overshot"
-        );
-    }
-}
-
-/// A cohesive sphere (JKR, 0.8 J/m², pull-off 1.5 π γ R) resting on a plate with a small
-/// spin comes to rest under constant-torque rolling friction. Uncapped, the law flips the
-/// spin every step by μr R* F dt / I (here at least 4.6 rad/s, F ≥ the pull-off force) and
-/// the sphere chatters at about twice that for ever; the bound is 1e-6 of one flip after
-/// 0.02 s (1 170 steps).
-#[test]
-fn a_cohesive_sphere_at_rest_does_not_chatter_under_constant_torque() {
-    let mu_r = 0.3;
-    let cm = ContactModel {
-        rolling: Rolling::ConstantTorque,
-        jkr: true,
-    };
-    let mut s = scene(
-        interaction(0.3, 0.5, mu_r, 0.8),
-        cm,
-        Shape::Sphere { radius: R },
-        vec![plane(None)],
-        [0.0, 0.0, -9.81],
-    );
-    s.particles = vec![place(
-        [0.0, 0.0, R * (1.0 - 1e-3)],
-        [0.0; 3],
-        [0.0, 5.0, 0.0],
-    )];
-    let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
-    let dt = sim.time_step();
-    sim.run_steps((0.02 / dt) as u64).unwrap();
-    let mut worst: f64 = 0.0;
-    for _ in 0..200 {
-        sim.run_steps(1).unwrap();
-        worst = worst.max(sim.bodies()[0].angular_velocity.norm());
-    }
-    let m = RHO * 4.0 / 3.0 * PI * R.powi(3);
-    let flip = mu_r * R * (1.5 * PI * 0.8 * R) * dt / (0.4 * m * R * R);
-    assert!(
-        worst < 1e-6 * flip,
-        "|ω| up to {worst} rad/s; one uncapped flip {flip}"
-    );
-}
-
-/// Nine cohesive spheres in a touching 3 × 3 square on a plate, each with a small spin,
-/// come to rest under constant-torque rolling friction: each body's contacts share its
-/// inertia (a centre sphere has five), so their dashpots together take half of its spin
-/// per step. Capped per contact alone, five contacts would take 5/2 of it and chatter.
-/// The bound is 1e-3 of one uncapped single-contact flip μr R* F dt / I after 0.03 s.
-#[test]
-fn a_cohesive_cluster_at_rest_does_not_chatter_under_constant_torque() {
-    let mu_r = 0.3;
-    let cm = ContactModel {
-        rolling: Rolling::ConstantTorque,
-        jkr: true,
-    };
-    let mut s = scene(
-        interaction(0.3, 0.5, mu_r, 0.8),
-        cm,
-        Shape::Sphere { radius: R },
-        vec![plane(None)],
-        [0.0, 0.0, -9.81],
-    );
-    s.particles = (0..9)
-        .map(|k| {
-            let (a, b) = ((k % 3) as f64, (k / 3) as f64);
-            let w = [0.5 * (k as f64 - 4.0), 3.0 - 0.7 * k as f64, 0.2 * k as f64];
-            place([2.0 * R * a, 2.0 * R * b, R * (1.0 - 1e-3)], [0.0; 3], w)
-        })
-        .collect();
-    let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
-    let dt = sim.time_step();
-    sim.run_steps((0.03 / dt) as u64).unwrap();
-    let mut worst: f64 = 0.0;
-    for _ in 0..200 {
-        sim.run_steps(1).unwrap();
-        for b in sim.bodies() {
-            worst = worst.max(b.angular_velocity.norm());
-        }
-    }
-    let m = RHO * 4.0 / 3.0 * PI * R.powi(3);
-    let flip = mu_r * 0.5 * R * (1.5 * PI * 0.8 * 0.5 * R) * dt / (0.4 * m * R * R);
-    assert!(
-        worst < 1e-3 * flip,
-        "|ω| up to {worst} rad/s; one uncapped flip {flip}"
     );
 }

@@ -134,9 +134,6 @@ pub struct Kin {
     pub wrel: [f64; 3],
     pub r_eff: f64,
     pub m_eff: f64,
-    /// Rolling compliance of the pair, cᵢ + cⱼ (a wall's is 0): each body's contacts of
-    /// the last step over its smallest principal moment, 1/(kg m²).
-    pub roll_c: f64,
 }
 
 #[inline(always)]
@@ -152,26 +149,6 @@ fn to_plane(h: &mut [f64; 3], n: &[f64; 3]) {
     h[0] -= hn * n[0];
     h[1] -= hn * n[1];
     h[2] -= hn * n[2];
-}
-
-/// The constant-torque law's Tr = −c ωt: c = μr R* F / |ω|, at most 1 / (2 C dt), C the
-/// pair's rolling compliance (`Kin::roll_c`).
-///
-/// Without the cap the law flips a slowly turning pair's spin every step by
-/// μr R* F dt / I, which for a cohesive 1.25 mm parcel is thousands of rad/s (an unstable
-/// run of the sugarcane spec, docs/sugarcane.md). Below the cap's speed the law is a
-/// rotational dashpot; each body's contacts share its inertia (C = Nᵢ/Iᵢ + Nⱼ/Iⱼ, N its
-/// contacts of the last step, I its smallest principal moment, so it holds about any axis
-/// of a clump), and together a body's dashpots take half of its relative spin per step.
-/// The contact law sees the angular velocity extrapolated half a step (`body_forces`),
-/// with which an explicit dashpot taking all of it (k = c dt / I = 1) is neutrally stable
-/// (a period-two oscillation) and one that takes more grows; k = ½ decays by 0.64 a step
-/// (the roots of λ² − (1 − 3k/2)λ − k/2), with room for a sphere's slip mode, whose
-/// inertia is 2/7 m R² rather than 2/5. Above that speed, |ω| > 2 μr R* F C dt, the law is
-/// LIGGGHTS' `cdt` unchanged.
-#[inline(always)]
-pub fn rolling_coefficient(torque: f64, w2: f64, roll_c: f64, dt: f64) -> f64 {
-    (torque / w2.sqrt()).min(0.5 / (roll_c * dt))
 }
 
 /// Evaluates the contact; returns (force on i, rolling torque on i). The tangential
@@ -254,13 +231,11 @@ pub fn evaluate(
         Rolling::None => [0.0; 3],
         Rolling::ConstantTorque => {
             // LIGGGHTS cdt: direction from the full relative angular velocity, then the
-            // normal (torsion) part of the torque removed: Tr = −μr R* Fn,el ωt / |ω|,
-            // capped where the pair turns slowly (see `rolling_coefficient`).
+            // normal (torsion) part of the torque removed: Tr = −μr R* Fn,el ωt / |ω|.
             let w2 = dot(&k.wrel, &k.wrel);
             if w2 > 0.0 && law.mu_r > 0.0 {
                 let wn = dot(&k.wrel, n);
-                let torque = law.mu_r * k.r_eff * f_rep.max(0.0);
-                let s = -rolling_coefficient(torque, w2, k.roll_c, dt);
+                let s = -law.mu_r * k.r_eff * f_rep.max(0.0) / w2.sqrt();
                 [
                     s * (k.wrel[0] - wn * n[0]),
                     s * (k.wrel[1] - wn * n[1]),

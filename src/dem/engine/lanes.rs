@@ -14,7 +14,7 @@
 //! (SSE2, f64×2 halves); `tests/dem_kernels.rs` compares it with the scalar kernel.
 
 use super::kernels::{pair_one, Geom, Job, PairCtx, PairOut, Sink};
-use crate::dem::contact::{rolling_coefficient, History};
+use crate::dem::contact::History;
 use crate::dem::scene::Rolling;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -385,13 +385,7 @@ fn quad<S: Sink>(
                 [a[0] & b[0], a[1] & b[1], a[2] & b[2], a[3] & b[3]]
             };
             let wn = dot(&wrel, &n);
-            let torque = mu_r * r_eff * f_rep;
-            let s = -lanes!(|l: usize| rolling_coefficient(
-                torque.0[l],
-                w2.0[l],
-                ctx.roll_c[ii[l]] + ctx.roll_c[jj[l]],
-                ctx.p.dt
-            ));
+            let s = -mu_r * r_eff * f_rep / w2.sqrt();
             (
                 [
                     sel(on, s * (wrel[0] - wn * n[0]), z),
