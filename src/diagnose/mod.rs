@@ -274,7 +274,7 @@ pub fn diagnose(
                 scan: false,
             }),
             // the χ² to beat: the best converged candidate's so far
-            m => m.search(
+            m => m.probe_search(
                 p,
                 iterations,
                 sim,
@@ -657,7 +657,18 @@ fn probe(
             .map(|x| ((x - k.low) / (k.high - k.low)).clamp(0.0, 1.0));
     }
     // The warm start: the re-calibration's runs (and its plan means at its best point)
-    // are the candidate's at its off value.
+    // are the candidate's at its off value. So are the re-calibrated model's replicate
+    // runs at its best point (store hits: its plan ran seeds 0 … R − 1 there), the runs a
+    // cold calibration makes first at its start; a failure to read them only loses the
+    // saving.
+    let start_runs: Vec<Vec<f64>> = match off.filter(|_| global) {
+        Some(_) => {
+            let pts: Vec<(IndexMap<String, f64>, usize)> =
+                (0..sim.replicates).map(|k| (b.point.clone(), k)).collect();
+            compare::run_points(spec, &pts, sim, label).unwrap_or_default()
+        }
+        None => Vec::new(),
+    };
     let warm = off.filter(|_| global).map(|c| recalibrate::Warm {
         runs: re
             .singles
@@ -678,6 +689,7 @@ fn probe(
                 })
                 .collect(),
         ),
+        start_runs,
     });
     // a knob's fit rebuilds the spec the probe was made from
     let fit_spec = if fitted_knob.is_some() { spec } else { &cspec };

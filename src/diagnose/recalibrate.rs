@@ -124,6 +124,11 @@ pub struct Warm {
     pub runs: Vec<(Vec<f64>, Vec<f64>)>,
     /// The held replicate plan's means at the start point.
     pub start: Option<Vec<Simulated>>,
+    /// Single runs of the start itself, replicate k = 0, 1, … (each measurement's value,
+    /// SI), already made for the same model at the same point: the runs a cold start
+    /// makes first are taken from them instead of being simulated again, when the start
+    /// decodes exactly (bit for bit) to the point they were run at.
+    pub start_runs: Vec<Vec<f64>>,
 }
 
 /// Where a refit may go beyond the spec's parameters, and what it starts from.
@@ -188,6 +193,10 @@ pub struct Calibrator {
     /// ([`Convergence::Outclassed`]). (After the first stage alone it stopped
     /// jkr_cohesion in hidden_rolling at 21.24, where its full refit reaches 1.14.)
     pub beat: Option<f64>,
+    /// Stop a stage early, unverified, once the surrogates give no point of the box a
+    /// pass probability above this in [`crate::calibrate::GIVE_UP_ROUNDS`] rounds in a
+    /// row ([`crate::calibrate::Options::give_up`]); `None`: spend each stage's budget.
+    pub give_up: Option<f64>,
 }
 
 /// How far above the best candidate's χ² a candidate's predicted misfit must lie for its
@@ -206,6 +215,7 @@ impl Calibrator {
             prior_replicates,
             extensions: EXTENSIONS,
             beat: None,
+            give_up: None,
         }
     }
 }
@@ -275,6 +285,7 @@ impl Search for Calibrator {
                 tolerance: None,
                 seed: crate::rng::mix(self.seed, stage as u64),
                 prior: prior.clone(),
+                give_up: self.give_up,
                 ..Default::default()
             };
             let mut ev = |batch: &[crate::calibrate::Proposal]| -> Result<Vec<Vec<f64>>, String> {
@@ -412,6 +423,29 @@ impl Method {
             }),
         }
     }
+
+    /// The search of a candidate's refit: [`Method::search`], with the calibrator's
+    /// stages stopped early once no point of the box has a pass probability above
+    /// [`DECIDED_P`] ([`Calibrator::give_up`]) — the same test that decides an effect at
+    /// the end of a stage, applied as its runs come in, so a hopeless effect does not
+    /// spend the rest of its budget confirming it.
+    pub fn probe_search(
+        self,
+        p: usize,
+        iterations: usize,
+        sim: &Sim,
+        seed: u64,
+        beat: Option<f64>,
+    ) -> Box<dyn Search> {
+        match self {
+            Method::Gp => Box::new(Calibrator {
+                beat,
+                give_up: Some(DECIDED_P),
+                ..Calibrator::for_parameters(p, sim.workers.max(2), seed, sim.replicates)
+            }),
+            Method::Lm => self.search(p, iterations, sim, seed, beat),
+        }
+    }
 }
 
 /// Coarse scan, then bounded Levenberg–Marquardt: at most `iterations` Jacobians (forward
@@ -534,6 +568,9 @@ struct Fit<'a> {
     known: Vec<(Vec<f64>, Vec<Simulated>)>,
     prior: Vec<(Vec<f64>, Vec<f64>)>,
     singles: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Single runs known without simulating: (coded point, replicate index, values in σ
+    /// units), the warm start's runs of the start ([`Warm::start_runs`]).
+    known_singles: Vec<(Vec<f64>, usize, Vec<f64>)>,
     convergence: Convergence,
 }
 
@@ -558,6 +595,39 @@ impl Fit<'_> {
             (Some(k), Some(x)) => Ok(std::borrow::Cow::Owned((k.build)(self.spec, x)?.0)),
             _ => Ok(std::borrow::Cow::Borrowed(self.spec)),
         }
+    }
+    /// Each measurement's value in units of its σ.
+    fn in_sigmas(&self, v: &[f64]) -> Vec<f64> {
+        v.iter()
+            .zip(&self.noise)
+            .map(|(x, n)| x / n.sigma)
+            .collect()
+    }
+    /// One run at each (coded point, replicate index), through the store: each
+    /// measurement's value in units of its σ.
+    fn run_singles(&self, points: &[(Vec<f64>, usize)]) -> Result<Vec<Vec<f64>>, String> {
+        if points.is_empty() {
+            return Ok(Vec::new());
+        }
+        let vals = if self.knob.is_none() {
+            let pts: Vec<(IndexMap<String, f64>, usize)> =
+                points.iter().map(|(u, k)| (self.point(u), *k)).collect();
+            compare::run_points(self.spec, &pts, self.sim, self.label)?
+        } else {
+            // one spec per knob value
+            let mut out = Vec::with_capacity(points.len());
+            for (u, k) in points {
+                let spec = self.spec_at(u)?;
+                out.extend(compare::run_points(
+                    &spec,
+                    &[(self.point(u), *k)],
+                    self.sim,
+                    self.label,
+                )?);
+            }
+            out
+        };
+        Ok(vals.iter().map(|v| self.in_sigmas(v)).collect())
     }
     fn z_of(&self, sims: &[Simulated]) -> Vec<f64> {
         self.spec
@@ -629,32 +699,25 @@ impl Objective for Fit<'_> {
     }
     fn single(&mut self, points: &[(Vec<f64>, usize)]) -> Result<Vec<Vec<f64>>, String> {
         self.single_runs += points.len();
-        let vals = if self.knob.is_none() {
-            let pts: Vec<(IndexMap<String, f64>, usize)> =
-                points.iter().map(|(u, k)| (self.point(u), *k)).collect();
-            compare::run_points(self.spec, &pts, self.sim, self.label)?
-        } else {
-            // one spec per knob value
-            let mut out = Vec::with_capacity(points.len());
-            for (u, k) in points {
-                let spec = self.spec_at(u)?;
-                out.extend(compare::run_points(
-                    &spec,
-                    &[(self.point(u), *k)],
-                    self.sim,
-                    self.label,
-                )?);
-            }
-            out
-        };
-        let vals: Vec<Vec<f64>> = vals
-            .into_iter()
-            .map(|v| {
-                v.iter()
-                    .zip(&self.noise)
-                    .map(|(x, n)| x / n.sigma)
-                    .collect()
+        let known: Vec<Option<Vec<f64>>> = points
+            .iter()
+            .map(|(u, k)| {
+                self.known_singles
+                    .iter()
+                    .find(|s| s.1 == *k && s.0 == *u)
+                    .map(|s| s.2.clone())
             })
+            .collect();
+        let todo: Vec<(Vec<f64>, usize)> = points
+            .iter()
+            .zip(&known)
+            .filter(|(_, v)| v.is_none())
+            .map(|(p, _)| p.clone())
+            .collect();
+        let mut ran = self.run_singles(&todo)?.into_iter();
+        let vals: Vec<Vec<f64>> = known
+            .into_iter()
+            .map(|v| v.or_else(|| ran.next()).unwrap_or_default())
             .collect();
         for ((u, _), v) in points.iter().zip(&vals) {
             self.singles.push((u.clone(), v.clone()));
@@ -744,10 +807,30 @@ pub fn refit(
         known: Vec::new(),
         prior: extra.warm.map_or_else(Vec::new, |w| w.runs.clone()),
         singles: Vec::new(),
+        known_singles: Vec::new(),
         convergence: Convergence::Local,
     };
     if let Some(s) = extra.warm.and_then(|w| w.start.clone()) {
         fit.known.push((u0.clone(), s));
+    }
+    // The start's runs already made: used only when the coded start decodes to exactly
+    // the point they were run at (every free parameter bit for bit, the knob at its off
+    // value), so that a run taken from them is the run the search would have made.
+    if let Some(w) = extra.warm.filter(|w| !w.start_runs.is_empty()) {
+        let decoded = fit.point(&u0);
+        let exact = free
+            .iter()
+            .all(|f| start.get(f).map(|x| x.to_bits()) == decoded.get(f).map(|x| x.to_bits()))
+            && match (extra.knob, fit.knob_value(&u0)) {
+                (Some(k), Some(x)) => k.off.map(f64::to_bits) == Some(x.to_bits()),
+                _ => true,
+            };
+        if exact {
+            for (k, v) in w.start_runs.iter().enumerate() {
+                let v = fit.in_sigmas(v);
+                fit.known_singles.push((u0.clone(), k, v));
+            }
+        }
     }
     let sims0 = match fit.known.first() {
         Some(k) => k.1.clone(),
