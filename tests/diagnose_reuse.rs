@@ -112,7 +112,11 @@ fn the_start_runs_already_made_are_not_simulated_again() {
         "start",
     )
     .unwrap();
-    assert_eq!(sim.computed.total(), 12, "the start's plan: 3 runs × 4 conditions");
+    assert_eq!(
+        sim.computed.total(),
+        12,
+        "the start's plan: 3 runs × 4 conditions"
+    );
     let cold = Warm {
         runs: Vec::new(),
         start: Some(sims.clone()),
@@ -132,5 +136,10 @@ fn the_start_runs_already_made_are_not_simulated_again() {
     // and the start's three replicates of four conditions not simulated again
     assert_eq!(computed_a - computed_b, 12, "{computed_a} vs {computed_b}");
     // the fit moved towards the measured a = 1.2 (not a refit that did nothing)
-    assert!(a.best.chi2 < a.start.chi2, "{} → {}", a.start.chi2, a.best.chi2);
+    assert!(
+        a.best.chi2 < a.start.chi2,
+        "{} → {}",
+        a.start.chi2,
+        a.best.chi2
+    );
 }
