@@ -9,6 +9,7 @@ use calib::check::check;
 use calib::diagnose::compare;
 use calib::diagnose::recalibrate::{self, Calibrator, Warm};
 use calib::diagnose::Sim;
+use calib::run::builtin::Meshes;
 use calib::run::store::MemoryStore;
 use indexmap::IndexMap;
 
@@ -46,6 +47,20 @@ test t {{
     spec.unwrap_or_else(|| panic!("{d:?}"))
 }
 
+/// Two workers, three replicates (up to twelve), no progress output.
+fn sim<'a>(store: &'a MemoryStore, meshes: &'a Meshes) -> Sim<'a> {
+    Sim {
+        store,
+        meshes,
+        workers: 2,
+        fidelity: "full".into(),
+        replicates: 3,
+        max_replicates: 12,
+        progress: &|_| {},
+        computed: Default::default(),
+    }
+}
+
 /// The refit from a = 1 on a fresh store, given the start's plan means and (or not) its
 /// three replicate runs; returns the refit and the simulations it computed.
 fn refit(
@@ -54,17 +69,8 @@ fn refit(
     noise: &[compare::Noise],
 ) -> (recalibrate::Refit, usize) {
     let store = MemoryStore::default();
-    let meshes = Default::default();
-    let sim = Sim {
-        store: &store,
-        meshes: &meshes,
-        workers: 2,
-        fidelity: "full".into(),
-        replicates: 3,
-        max_replicates: 12,
-        progress: &|_| {},
-        computed: Default::default(),
-    };
+    let meshes = Meshes::default();
+    let sim = sim(&store, &meshes);
     let mut start = IndexMap::new();
     start.insert("a".to_string(), 1.0);
     let search = Calibrator::for_parameters(1, 2, spec.study.seed, 3);
@@ -90,17 +96,8 @@ fn the_start_runs_already_made_are_not_simulated_again() {
     let spec = spec();
     // the start's plan and its replicate runs, made beforehand on a store of their own
     let store = MemoryStore::default();
-    let meshes = Default::default();
-    let sim = Sim {
-        store: &store,
-        meshes: &meshes,
-        workers: 2,
-        fidelity: "full".into(),
-        replicates: 3,
-        max_replicates: 12,
-        progress: &|_| {},
-        computed: Default::default(),
-    };
+    let meshes = Meshes::default();
+    let sim = sim(&store, &meshes);
     let mut start = IndexMap::new();
     start.insert("a".to_string(), 1.0);
     let sims = compare::simulate(&spec, &start, &sim, "start").unwrap();

@@ -412,16 +412,7 @@ impl Method {
         seed: u64,
         beat: Option<f64>,
     ) -> Box<dyn Search> {
-        match self {
-            Method::Gp => Box::new(Calibrator {
-                beat,
-                ..Calibrator::for_parameters(p, sim.workers.max(2), seed, sim.replicates)
-            }),
-            Method::Lm => Box::new(Lm {
-                iterations,
-                scan: true,
-            }),
-        }
+        self.search_giving_up(p, iterations, sim, seed, beat, None)
     }
 
     /// The search of a candidate's refit: [`Method::search`], with the calibrator's
@@ -437,13 +428,28 @@ impl Method {
         seed: u64,
         beat: Option<f64>,
     ) -> Box<dyn Search> {
+        self.search_giving_up(p, iterations, sim, seed, beat, Some(DECIDED_P))
+    }
+
+    fn search_giving_up(
+        self,
+        p: usize,
+        iterations: usize,
+        sim: &Sim,
+        seed: u64,
+        beat: Option<f64>,
+        give_up: Option<f64>,
+    ) -> Box<dyn Search> {
         match self {
             Method::Gp => Box::new(Calibrator {
                 beat,
-                give_up: Some(DECIDED_P),
+                give_up,
                 ..Calibrator::for_parameters(p, sim.workers.max(2), seed, sim.replicates)
             }),
-            Method::Lm => self.search(p, iterations, sim, seed, beat),
+            Method::Lm => Box::new(Lm {
+                iterations,
+                scan: true,
+            }),
         }
     }
 }
