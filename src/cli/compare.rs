@@ -374,7 +374,14 @@ pub fn run(args: &Args) -> ExitCode {
             &free,
             &sim,
             args.search
-                .search(free.len(), args.iterations, &sim, s.spec.study.seed, None)
+                .search(
+                    free.len(),
+                    args.iterations,
+                    &sim,
+                    s.spec.study.seed,
+                    None,
+                    None,
+                )
                 .as_ref(),
             "calibrate",
             None,

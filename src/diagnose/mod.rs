@@ -274,7 +274,7 @@ pub fn diagnose(
                 scan: false,
             }),
             // the χ² to beat: the best converged candidate's so far
-            m => m.probe_search(
+            m => m.search(
                 p,
                 iterations,
                 sim,
@@ -284,6 +284,7 @@ pub fn diagnose(
                     .filter(|c: &&Candidate| c.spec.is_some() && c.converged)
                     .map(|c| c.misfit_after)
                     .reduce(f64::min),
+                Some(recalibrate::DECIDED_P),
             ),
         };
         let run = |a: &catalogue::Applied| {

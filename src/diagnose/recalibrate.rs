@@ -403,35 +403,12 @@ pub enum Method {
 
 impl Method {
     /// The search for `p` free parameters; `iterations` bounds Levenberg–Marquardt.
-    /// With the calibrator, `beat` is the χ² a candidate must beat ([`Calibrator::beat`]).
+    /// With the calibrator, `beat` is the χ² a candidate must beat ([`Calibrator::beat`]),
+    /// and `give_up` stops a stage early once no point of the box has a pass probability
+    /// above it ([`Calibrator::give_up`]; a candidate's refit uses [`DECIDED_P`], the same
+    /// test that decides an effect at the end of a stage, applied as its runs come in, so
+    /// a hopeless effect does not spend the rest of its budget confirming it).
     pub fn search(
-        self,
-        p: usize,
-        iterations: usize,
-        sim: &Sim,
-        seed: u64,
-        beat: Option<f64>,
-    ) -> Box<dyn Search> {
-        self.search_giving_up(p, iterations, sim, seed, beat, None)
-    }
-
-    /// The search of a candidate's refit: [`Method::search`], with the calibrator's
-    /// stages stopped early once no point of the box has a pass probability above
-    /// [`DECIDED_P`] ([`Calibrator::give_up`]) — the same test that decides an effect at
-    /// the end of a stage, applied as its runs come in, so a hopeless effect does not
-    /// spend the rest of its budget confirming it.
-    pub fn probe_search(
-        self,
-        p: usize,
-        iterations: usize,
-        sim: &Sim,
-        seed: u64,
-        beat: Option<f64>,
-    ) -> Box<dyn Search> {
-        self.search_giving_up(p, iterations, sim, seed, beat, Some(DECIDED_P))
-    }
-
-    fn search_giving_up(
         self,
         p: usize,
         iterations: usize,
