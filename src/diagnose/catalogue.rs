@@ -506,6 +506,15 @@ fn polydispersity(spec: &Spec) -> Result<Applied, String> {
     })
 }
 
+/// The restitution probe's lower end. Below 0.2 the runs of soft grains go unstable
+/// (the suite's, shear modulus 0.5 MPa, time step 20 % of the Rayleigh time, friction 0.8:
+/// 12 of 18 runs at 0.05, 4 of 18 at 0.1, none at 0.2 or above), and a probe whose run
+/// fails is started again over a narrower range: its first attempt's runs are lost
+/// (35–200 simulations in three of the suite's six cases with a model-form error, at
+/// commit 568dd5a). Granular restitution coefficients below 0.2 are rare; a spec whose
+/// own value is lower starts the range there.
+pub const RESTITUTION_LOW: f64 = 0.2;
+
 fn restitution(spec: &Spec) -> Result<Applied, String> {
     let pairs: Vec<usize> = (0..spec.interactions.len())
         .filter(|&k| particle_pair(spec, &spec.interactions[k]))
@@ -528,12 +537,15 @@ fn restitution(spec: &Spec) -> Result<Applied, String> {
     let mut s = spec.clone();
     let name = fresh_name(spec, "e_pp");
     let label = "particle-particle restitution";
-    add_parameter(&mut s, &name, label, 0.05, 0.95, Dim::NONE, "");
+    // from RESTITUTION_LOW (or the spec's own value when lower), so that the probe's
+    // "off" value is the spec's
+    let low = RESTITUTION_LOW.min(old);
+    add_parameter(&mut s, &name, label, low, 0.95, Dim::NONE, "");
     for &k in &fixed {
         s.interactions[k].restitution = Val::Param(name.clone());
         s.interactions[k].from_default = false;
     }
-    let mut lines = vec![param_line(&name, label, "0.05 .. 0.95")];
+    let mut lines = vec![param_line(&name, label, &format!("{low} .. 0.95"))];
     lines.extend(
         fixed
             .iter()
@@ -542,7 +554,7 @@ fn restitution(spec: &Spec) -> Result<Applied, String> {
     Ok(Applied {
         effect: "restitution",
         parameter: name.clone(),
-        new_parameter: Some((name, old.clamp(0.05, 0.95))),
+        new_parameter: Some((name, old.clamp(low, 0.95))),
         knob: None,
         spec: s,
         spec_lines: lines,
@@ -628,7 +640,7 @@ test heap {
     }
 
     /// A retried probe's range is halved towards its start, in the spec and in its
-    /// parameter line: restitution 0.05 … 0.95 from 0.3 becomes 0.175 … 0.625 (exact
+    /// parameter line: restitution 0.2 … 0.95 from 0.3 becomes 0.25 … 0.625 (exact
     /// to 1e-12), and the lines check.
     #[test]
     fn a_narrowed_probe_halves_its_range_towards_the_start() {
@@ -638,17 +650,17 @@ test heap {
         let b = narrowed(&a).unwrap();
         let p = &b.spec.parameters["e_pp"];
         assert!(
-            (p.low - 0.175).abs() < 1e-12 && (p.high - 0.625).abs() < 1e-12,
+            (p.low - 0.25).abs() < 1e-12 && (p.high - 0.625).abs() < 1e-12,
             "{p:?}"
         );
         assert_eq!(
             b.spec_lines[0],
-            "parameter e_pp \"particle-particle restitution\" in 0.175 .. 0.625"
+            "parameter e_pp \"particle-particle restitution\" in 0.25 .. 0.625"
         );
         let c = narrowed(&b).unwrap();
         let q = &c.spec.parameters["e_pp"];
         assert!(
-            (q.low - 0.2375).abs() < 1e-12 && (q.high - 0.4625).abs() < 1e-12,
+            (q.low - 0.275).abs() < 1e-12 && (q.high - 0.4625).abs() < 1e-12,
             "{q:?}"
         );
     }

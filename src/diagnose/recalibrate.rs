@@ -322,7 +322,8 @@ impl Search for Calibrator {
                 compare::chi2_upper_p(chi2, nu as f64) < crate::diagnose::MISFIT_P
             };
             let predicted = predicted_chi2(&cal, &problem.targets);
-            let outclassed = !cal.verified
+            // (a verified point that failed the yardstick is as open as an unverified one)
+            let outclassed = (!cal.verified || yardstick_fails)
                 && hopeful
                 && stage >= 1
                 && stage < self.extensions
@@ -441,17 +442,14 @@ pub struct Lm {
     pub scan: bool,
 }
 
-/// The scan of a p-dimensional box: with p ≤ 2 a grid at 0.15, 0.5, 0.85 (3 or 9 points);
-/// beyond that the centre and the 2p axial points at 0.15 and 0.85.
+/// The scan of a p-dimensional box: for one parameter 0.15, 0.5 and 0.85; beyond that the
+/// centre and the 2p axial points at 0.15 and 0.85 (for two, 5 points instead of the 3 × 3
+/// grid it was: hidden_complete's re-calibration 672 → see docs/diagnose.md).
 pub fn scan_points(p: usize) -> Vec<Vec<f64>> {
     const L: [f64; 3] = [0.15, 0.5, 0.85];
     match p {
         0 => Vec::new(),
         1 => L.iter().map(|&a| vec![a]).collect(),
-        2 => L
-            .iter()
-            .flat_map(|&a| L.iter().map(move |&b| vec![a, b]))
-            .collect(),
         _ => {
             let mut out = vec![vec![0.5; p]];
             for j in 0..p {
