@@ -106,6 +106,7 @@ fn kin(delta: f64, vn: f64) -> Kin {
         wrel: [0.0; 3],
         r_eff: R / 2.0,
         m_eff: 1e-6,
+        roll_c: 1e12,
     }
 }
 
@@ -676,4 +677,163 @@ fn torque_free_rod_keeps_l_energy_and_axial_spin() {
         (b1.angular_velocity - b0.angular_velocity).norm() > 0.1 * b0.angular_velocity.norm(),
         "ω should precess"
     );
+}
+
+/// Constant-torque rolling friction at contact level (`contact::constant_torque`): a pair
+/// rolling fast gets CDT's torque μr R* F against ωt; a pair turning slowly from rest gets
+/// the holding spring-dashpot's −(kr dt + c) ωt = −0.4 ωt / (C dt), whose spring part
+/// stays in the history. Exact to rounding (1e-12 relative).
+#[test]
+fn constant_torque_is_cdt_when_rolling_and_a_stiff_spring_when_held() {
+    let l = law(0.5, 0.5, 0.3, 0.0);
+    let inertia = 0.4 * RHO * 4.0 / 3.0 * PI * R.powi(5);
+    let dt = 1e-5;
+    let full = 0.3 * (R / 2.0) * 4.0 / 3.0 * e_star() * ((R / 2.0) * 1e-5f64).sqrt() * 1e-5;
+    for w in [1e-6, 1e-2, 1.0, 1e2, 1e4] {
+        let mut k = kin(1e-5, 0.0);
+        k.wrel = [0.0, w, 0.3 * w];
+        // The normal (torsion) part of ω gets no torque.
+        k.n = [0.0, 0.0, 1.0];
+        k.roll_c = 1.0 / inertia;
+        let mut h = History::default();
+        let (_, tr) = evaluate(&l, Rolling::ConstantTorque, &k, &mut h, dt);
+        let held = 0.4 * inertia * w / dt;
+        let want = full.min(held);
+        assert!(tr[1] < 0.0 && tr[0] == 0.0 && tr[2] == 0.0, "{tr:?}");
+        assert!((-tr[1] / want - 1.0).abs() < 1e-12, "ω {w}: {} vs {want}", -tr[1]);
+        // The history keeps the spring's part: all of the torque once it is cut.
+        let spring = if held > full { full } else { 0.1 * inertia * w / dt };
+        assert!((-h.roll[1] / spring - 1.0).abs() < 1e-12, "ω {w}: {:?}", h.roll);
+    }
+}
+
+/// A cohesive sphere (JKR, 0.8 J/m², pull-off 1.5 π γ R) resting on a plate with a small
+/// spin comes to rest under constant-torque rolling friction. Uncapped, the law flips the
+/// spin every step by μr R* F dt / I (here at least 4.6 rad/s, F ≥ the pull-off force) and
+/// the sphere chatters at about twice that for ever; the bound is 1e-6 of one flip after
+/// 0.02 s (1 170 steps).
+#[test]
+fn a_cohesive_sphere_at_rest_does_not_chatter_under_constant_torque() {
+    let mu_r = 0.3;
+    let cm = ContactModel {
+        rolling: Rolling::ConstantTorque,
+        jkr: true,
+    };
+    let mut s = scene(
+        interaction(0.3, 0.5, mu_r, 0.8),
+        cm,
+        Shape::Sphere { radius: R },
+        vec![plane(None)],
+        [0.0, 0.0, -9.81],
+    );
+    s.particles = vec![place(
+        [0.0, 0.0, R * (1.0 - 1e-3)],
+        [0.0; 3],
+        [0.0, 5.0, 0.0],
+    )];
+    let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+    let dt = sim.time_step();
+    sim.run_steps((0.02 / dt) as u64).unwrap();
+    let mut worst: f64 = 0.0;
+    for _ in 0..200 {
+        sim.run_steps(1).unwrap();
+        worst = worst.max(sim.bodies()[0].angular_velocity.norm());
+    }
+    let m = RHO * 4.0 / 3.0 * PI * R.powi(3);
+    let flip = mu_r * R * (1.5 * PI * 0.8 * R) * dt / (0.4 * m * R * R);
+    assert!(
+        worst < 1e-6 * flip,
+        "|ω| up to {worst} rad/s; one uncapped flip {flip}"
+    );
+}
+
+/// Nine cohesive spheres in a touching 3 × 3 square on a plate, each with a small spin,
+/// come to rest under constant-torque rolling friction: each body's contacts share its
+/// inertia (a centre sphere has five), so their dashpots together take half of its spin
+/// per step. Capped per contact alone, five contacts would take 5/2 of it and chatter.
+/// The bound is 1e-3 of one uncapped single-contact flip μr R* F dt / I after 0.03 s.
+#[test]
+fn a_cohesive_cluster_at_rest_does_not_chatter_under_constant_torque() {
+    let mu_r = 0.3;
+    let cm = ContactModel {
+        rolling: Rolling::ConstantTorque,
+        jkr: true,
+    };
+    let mut s = scene(
+        interaction(0.3, 0.5, mu_r, 0.8),
+        cm,
+        Shape::Sphere { radius: R },
+        vec![plane(None)],
+        [0.0, 0.0, -9.81],
+    );
+    s.particles = (0..9)
+        .map(|k| {
+            let (a, b) = ((k % 3) as f64, (k / 3) as f64);
+            let w = [0.5 * (k as f64 - 4.0), 3.0 - 0.7 * k as f64, 0.2 * k as f64];
+            place([2.0 * R * a, 2.0 * R * b, R * (1.0 - 1e-3)], [0.0; 3], w)
+        })
+        .collect();
+    let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+    let dt = sim.time_step();
+    sim.run_steps((0.03 / dt) as u64).unwrap();
+    let mut worst: f64 = 0.0;
+    for _ in 0..200 {
+        sim.run_steps(1).unwrap();
+        for b in sim.bodies() {
+            worst = worst.max(b.angular_velocity.norm());
+        }
+    }
+    let m = RHO * 4.0 / 3.0 * PI * R.powi(3);
+    let flip = mu_r * 0.5 * R * (1.5 * PI * 0.8 * 0.5 * R) * dt / (0.4 * m * R * R);
+    assert!(
+        worst < 1e-3 * flip,
+        "|ω| up to {worst} rad/s; one uncapped flip {flip}"
+    );
+}
+
+/// Constant-torque rolling friction on an incline (tilted gravity). Above tan θ = μr the
+/// sphere rolls down at a = 5/7 g (sin θ − μr cos θ) (torque μr R Fn about the contact, no
+/// slip; within 3 %). Below it the holding spring keeps it in place: after 0.1 s it moves
+/// slower than 1e-9 m/s (the dashpot alone would let it creep at 5 g sin θ dt, about
+/// 4e-5 m/s here; LIGGGHTS' `cdt` holds it on average by flipping its torque).
+#[test]
+fn constant_torque_on_an_incline_rolls_above_and_holds_below_mu_r() {
+    let mu_r = 0.2;
+    for (tan, rolls) in [(0.8 * mu_r, false), (1.5 * mu_r, true)] {
+        let th = f64::atan(tan);
+        let cm = ContactModel {
+            rolling: Rolling::ConstantTorque,
+            jkr: false,
+        };
+        let g = [9.81 * th.sin(), 0.0, -9.81 * th.cos()];
+        let mut s = scene(
+            interaction(0.3, 0.9, mu_r, 0.0),
+            cm,
+            Shape::Sphere { radius: R },
+            vec![plane(None)],
+            g,
+        );
+        s.particles = vec![place([0.0, 0.0, R * (1.0 - 1e-4)], [0.0; 3], [0.0; 3])];
+        let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+        let dt = sim.time_step();
+        let n = (0.05 / dt) as u64;
+        sim.run_steps(n).unwrap();
+        let (t1, v1) = (sim.time(), sim.bodies()[0].velocity.x);
+        sim.run_steps(n).unwrap();
+        let (t2, v2) = (sim.time(), sim.bodies()[0].velocity.x);
+        if rolls {
+            let a = (v2 - v1) / (t2 - t1);
+            let want = 5.0 / 7.0 * 9.81 * (th.sin() - mu_r * th.cos());
+            assert!(
+                (a / want - 1.0).abs() < 0.03,
+                "tan θ = {tan}: {a} vs {want}"
+            );
+        } else {
+            let creep = 5.0 * 9.81 * th.sin() * dt;
+            assert!(
+                v2.abs() < 1e-9 && v1.abs() < 1e-9,
+                "tan θ = {tan}: v {v1} then {v2} (a dashpot's creep: {creep})"
+            );
+        }
+    }
 }

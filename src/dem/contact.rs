@@ -11,9 +11,10 @@
 //! * Tangential: spring on the accumulated tangential displacement ξ (kept in the tangent
 //!   plane by rotation), Ft = −St ξ − 2√(5/6) β √(St m*) vt while sticking; when
 //!   |St ξ| > μs Fn the spring is cut back to the Coulomb limit and damping is dropped.
-//! * Rolling, constant torque (CDT / EDEM A): Tr = −μr R* Fn,el ωt/|ω| with ω = ωᵢ − ωⱼ and
-//!   ωt its tangential part (LIGGGHTS `rolling_model_cdt.h`: direction from the full
-//!   relative spin, torsion part of the torque removed). EPSD (LIGGGHTS epsd2 / EDEM C): incremental spring
+//! * Rolling, constant torque (CDT / EDEM A): Tr = −μr R* Fn,el along the tangential part
+//!   ωt of ω = ωᵢ − ωⱼ while the pair rolls (LIGGGHTS `rolling_model_cdt.h`, which takes
+//!   the direction from the full ω), and a stiff spring-dashpot below that limit that holds
+//!   a pair at rest (`constant_torque`). EPSD (LIGGGHTS epsd2 / EDEM C): incremental spring
 //!   kr = 2.25 kn μr² R*², kn = 4/3 E* √(R* δ), Tr limited to μr R* Fn,el.
 //! * JKR (study eqs. 3–10, Johnson–Kendall–Roberts with γ the work of adhesion): contact
 //!   radius a from δ = a²/R* − √(2πγa/E*); F = 4E*a³/(3R*) − √(8πγE*a³); the tension peaks
@@ -134,6 +135,9 @@ pub struct Kin {
     pub wrel: [f64; 3],
     pub r_eff: f64,
     pub m_eff: f64,
+    /// Rolling compliance of the pair, cᵢ + cⱼ (a wall's is 0): each body's contacts of
+    /// the last step over its smallest principal moment, 1/(kg m²).
+    pub roll_c: f64,
 }
 
 #[inline(always)]
@@ -149,6 +153,62 @@ fn to_plane(h: &mut [f64; 3], n: &[f64; 3]) {
     h[0] -= hn * n[0];
     h[1] -= hn * n[1];
     h[2] -= hn * n[2];
+}
+
+/// Stiffness and damping of the constant-torque law's holding spring, as fractions of the
+/// pair's 1/(C dt²) and 1/(C dt) (`constant_torque`).
+pub const HOLD_SPRING: f64 = 0.1;
+pub const HOLD_DAMPER: f64 = 0.3;
+
+/// The constant-torque rolling law (CDT / EDEM A) with a held state: returns the torque on
+/// i and updates the spring torque `m` (the contact's `History::roll`).
+///
+/// CDT's torque, μr R* F against the relative rolling ωt, is set-valued where ωt is zero,
+/// and LIGGGHTS' explicit `cdt` resolves that by flipping the torque every step: a pair
+/// whose μr R* F dt C exceeds its spin overshoots, and for a cohesive 1.25 mm parcel that
+/// flip is thousands of rad/s a step (the unstable runs of the sugarcane spec,
+/// docs/sugarcane.md). Here a pair below the limit is held by a spring-dashpot, as static
+/// friction is by the tangential spring: m accumulates −kr ωt dt and the torque is
+/// m − c ωt, cut back to μr R* F (direction kept, damping dropped, m set to the torque)
+/// when it exceeds it, which in steady rolling is CDT's torque. The spring is a
+/// regularisation, not a material property: kr = 0.1/(C dt²) and c = 0.3/(C dt), with
+/// C = Nᵢ/Iᵢ + Nⱼ/Iⱼ the pair's rolling compliance (`Kin::roll_c`: N a body's contacts of
+/// the last step, I its smallest principal moment, so that a body's contacts together
+/// stay within one bound). With the law seeing ω extrapolated half a step
+/// (`body_forces`), the held mode's error shrinks by 0.84 a step, and stays stable for a
+/// compliance up to 2.9 times C. The rotation the spring allows at the limit,
+/// μr R* F C dt² / 0.1, is far below a step's rolling, so a held pair is rigid and a
+/// pair rolling faster than about 10 μr R* F C dt is CDT unchanged.
+#[inline(always)]
+pub fn constant_torque(
+    wrel: &[f64; 3],
+    n: &[f64; 3],
+    limit: f64,
+    roll_c: f64,
+    dt: f64,
+    m: &mut [f64; 3],
+) -> [f64; 3] {
+    let wn = dot(wrel, n);
+    let wt = [
+        wrel[0] - wn * n[0],
+        wrel[1] - wn * n[1],
+        wrel[2] - wn * n[2],
+    ];
+    to_plane(m, n);
+    let step = 1.0 / (roll_c * dt);
+    let (ks, cs) = (HOLD_SPRING * step, HOLD_DAMPER * step);
+    m[0] -= ks * wt[0];
+    m[1] -= ks * wt[1];
+    m[2] -= ks * wt[2];
+    let t = [m[0] - cs * wt[0], m[1] - cs * wt[1], m[2] - cs * wt[2]];
+    let t2 = dot(&t, &t);
+    if t2 > limit * limit {
+        let s = limit / t2.sqrt();
+        *m = [t[0] * s, t[1] * s, t[2] * s];
+        *m
+    } else {
+        t
+    }
 }
 
 /// Evaluates the contact; returns (force on i, rolling torque on i). The tangential
@@ -230,17 +290,9 @@ pub fn evaluate(
     let tr = match rolling {
         Rolling::None => [0.0; 3],
         Rolling::ConstantTorque => {
-            // LIGGGHTS cdt: direction from the full relative angular velocity, then the
-            // normal (torsion) part of the torque removed: Tr = −μr R* Fn,el ωt / |ω|.
-            let w2 = dot(&k.wrel, &k.wrel);
-            if w2 > 0.0 && law.mu_r > 0.0 {
-                let wn = dot(&k.wrel, n);
-                let s = -law.mu_r * k.r_eff * f_rep.max(0.0) / w2.sqrt();
-                [
-                    s * (k.wrel[0] - wn * n[0]),
-                    s * (k.wrel[1] - wn * n[1]),
-                    s * (k.wrel[2] - wn * n[2]),
-                ]
+            if law.mu_r > 0.0 {
+                let limit = law.mu_r * k.r_eff * f_rep.max(0.0);
+                constant_torque(&k.wrel, n, limit, k.roll_c, dt, &mut hist.roll)
             } else {
                 [0.0; 3]
             }

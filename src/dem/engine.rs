@@ -29,6 +29,7 @@ use super::shape::MassProps;
 use super::snapshot::{BodySnap, Snapshot, SphereSnap};
 use kernels::{
     body_kernel, BodyChunk, BodyCtx, BodyReport, PairCtx, PairOut, PairTask, Rot, Scatter, Sink,
+    Sums,
 };
 use nalgebra::UnitQuaternion;
 use rayon::prelude::*;
@@ -152,6 +153,9 @@ struct Spheres {
     omega: Vec<[f64; 3]>,
     /// Mass of the sphere's body.
     body_mass: Vec<f64>,
+    /// Rolling compliance of the sphere's body, N / I_min: its contacts of the last step
+    /// (at least one) over its smallest principal moment (`contact::rolling_coefficient`).
+    roll_c: Vec<f64>,
     material: Vec<u16>,
     /// Index of the sphere's body in `Simulation::bodies`.
     body: Vec<u32>,
@@ -292,7 +296,7 @@ type BlockPairs<'a> = (
     Block,
     &'a mut [History],
     &'a mut [u8],
-    &'a mut [[f64; 6]],
+    &'a mut [Sums],
     &'a mut [PairOut],
 );
 
@@ -302,8 +306,8 @@ fn split3<'a>(
     blocks: &[Block],
     mut h: &'a mut [History],
     mut a: &'a mut [u8],
-    mut acc: &'a mut [[f64; 6]],
-) -> Vec<(&'a mut [History], (&'a mut [u8], &'a mut [[f64; 6]]))> {
+    mut acc: &'a mut [Sums],
+) -> Vec<(&'a mut [History], (&'a mut [u8], &'a mut [Sums]))> {
     let mut v = Vec::with_capacity(blocks.len());
     for blk in blocks {
         let (hb, hr) = std::mem::take(&mut h).split_at_mut(blk.k1 - blk.k0);
@@ -360,7 +364,7 @@ pub struct Simulation {
     pairs: Pairs,
     /// Per-sphere contact force and torque sums of the intra-block pairs (scattered by the
     /// pair pass, read and cleared by the body pass).
-    acc: Vec<[f64; 6]>,
+    acc: Vec<Sums>,
     need_rebuild: bool,
     rebuilds: u64,
     /// The body pass's chunks (`cut_bodies`) and the (rebuilds, bodies, spheres) they were
@@ -485,6 +489,7 @@ impl Simulation {
             self.sph.vel.push(vs.into());
             self.sph.omega.push(w.into());
             self.sph.body_mass.push(mp.mass);
+            self.sph.roll_c.push(1.0 / mp.inertia.min());
             self.sph.material.push(self.tmpl_mat[t]);
             self.sph.body.push(self.bodies.len() as u32);
             self.sph.offset.push((*o).into());
@@ -937,6 +942,7 @@ impl Simulation {
             vel: &self.sph.vel,
             omega: &self.sph.omega,
             consts: &self.pairs.consts,
+            roll_c: &self.sph.roll_c,
             overlap_limit: self.max_overlap_fraction,
             material: &self.sph.material,
         };
@@ -1192,7 +1198,8 @@ impl Simulation {
             let mut pr: &mut [[f64; 4]] = &mut self.sph.pos_r;
             let mut vel: &mut [[f64; 3]] = &mut self.sph.vel;
             let mut omg: &mut [[f64; 3]] = &mut self.sph.omega;
-            let mut acc: &mut [[f64; 6]] = &mut self.acc;
+            let mut acc: &mut [Sums] = &mut self.acc;
+            let mut rc: &mut [f64] = &mut self.sph.roll_c;
             for &(b0, b1, s0, s1) in &cuts {
                 let (bc, br) = std::mem::take(&mut bodies).split_at_mut(b1 - b0);
                 bodies = br;
@@ -1205,12 +1212,15 @@ impl Simulation {
                 omg = or;
                 let (ac, ar) = std::mem::take(&mut acc).split_at_mut(ns);
                 acc = ar;
+                let (rcc, rcr) = std::mem::take(&mut rc).split_at_mut(ns);
+                rc = rcr;
                 chunks.push(BodyChunk {
                     bodies: bc,
                     pos_r: pc,
                     vel: vc,
                     omega: oc,
                     acc: ac,
+                    roll_c: rcc,
                     s0,
                     b0,
                 });

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 /// skins change the summation order; r3: clumps turn by the closed-form symmetric top or a
 /// one-corrector midpoint rule, without libm sin/cos; `settled` measured where the
 /// responses measure, the responses leave out particles in flight and fail one by one).
-pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r3");
+pub const ENGINE_VERSION: &str = concat!("calib-dem ", env!("CARGO_PKG_VERSION"), " r4");
 
 /// What a finished run left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -18,8 +18,8 @@
 //! `tests/dem_threads.rs` holds the scalar kernel's bits against these.
 
 use super::kernels::{
-    body_forces, body_one, gather, leap, note, place, sphere_walls, wall_mass, BodyChunk, BodyCtx,
-    BodyReport, ChunkSpheres, Rot,
+    body_forces, body_one, gather, leap, note, place, set_roll_c, sphere_walls, wall_mass,
+    BodyChunk, BodyCtx, BodyReport, ChunkSpheres, Rot,
 };
 use super::lanes::{cross, dot, Kernel, F4, V3, W};
 use super::Body;
@@ -133,14 +133,15 @@ fn points(
         let mut t = Vec3::zeros();
         let s = body.first as usize;
         let ls = s - cs.s0;
-        let a = std::mem::take(&mut cs.acc[ls]);
-        let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
+        let (mut fs, mut ts, n) = gather(ctx, s, &mut cs.acc[ls]);
         let mask = ctx.wall_mask[s];
         if mask != 0 && !ctx.walls.is_empty() {
             let m_eff = wall_mass(body);
             let pvw = (&cs.pos_r[ls], &cs.vel[ls], &cs.omega[ls]);
-            sphere_walls(ctx, body, s, pvw, mask, m_eff, wc, &mut fs, &mut ts);
+            let mc = (m_eff, cs.roll_c[ls]);
+            sphere_walls(ctx, body, s, pvw, mask, mc, wc, &mut fs, &mut ts);
         }
+        set_roll_c(cs, body, n);
         f += Vec3::from(fs);
         t += Vec3::from(ts);
         // body_one, one sphere at the centre

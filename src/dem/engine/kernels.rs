@@ -22,6 +22,8 @@ pub(super) struct PairCtx<'a> {
     pub(super) omega: &'a [[f64; 3]],
     /// Per-pair constants: R*, m*.
     pub(super) consts: &'a [[f64; 2]],
+    /// Each sphere's rolling compliance (`Spheres::roll_c`).
+    pub(super) roll_c: &'a [f64],
     /// Whether any two listed pairs share a body pair (else `gcount` is not maintained).
     pub(super) grouped: bool,
     /// One thread runs the pass's tasks in turn: the group counts need no locked add.
@@ -48,7 +50,7 @@ pub(super) enum PairTask<'a> {
     Intra {
         k0: usize,
         s0: usize,
-        acc: &'a mut [[f64; 6]],
+        acc: &'a mut [Sums],
         h: &'a mut [History],
         a: &'a mut [u8],
     },
@@ -62,6 +64,9 @@ pub(super) enum PairTask<'a> {
 
 /// Where a pair's force goes: the per-pair array (parallel path) or straight into the
 /// spheres' sums (one-thread path, in pair order).
+/// A sphere's sums of one step: force, torque, and the count of its contacts.
+pub(super) type Sums = [f64; 7];
+
 pub(super) trait Sink {
     fn put(&mut self, k: usize, i: usize, j: usize, o: PairOut);
 }
@@ -78,7 +83,7 @@ impl Sink for Store<'_> {
 }
 
 pub(super) struct Scatter<'a> {
-    pub(super) acc: &'a mut [[f64; 6]],
+    pub(super) acc: &'a mut [Sums],
     pub(super) s0: usize,
 }
 
@@ -90,11 +95,13 @@ impl Sink for Scatter<'_> {
             a[d] += o.f[d];
             a[d + 3] += o.ti[d];
         }
+        a[6] += 1.0;
         let b = &mut self.acc[j - self.s0];
         for d in 0..3 {
             b[d] -= o.f[d];
             b[d + 3] += o.tj[d];
         }
+        b[6] += 1.0;
     }
 }
 
@@ -259,6 +266,7 @@ pub(super) fn pair_one<S: Sink>(
         wrel: [wi[0] - wj[0], wi[1] - wj[1], wi[2] - wj[2]],
         r_eff: ctx.consts[kk][0],
         m_eff: ctx.m_eff(kk),
+        roll_c: ctx.roll_c[i] + ctx.roll_c[j],
     };
     let law = &ctx.laws[ctx.material[i] as usize * ctx.p.nmat + ctx.material[j] as usize];
     let (f, tr) = evaluate(law, ctx.p.rolling, &kin, h, ctx.p.dt);
@@ -336,7 +344,9 @@ pub(super) struct BodyChunk<'a> {
     pub(super) vel: &'a mut [[f64; 3]],
     pub(super) omega: &'a mut [[f64; 3]],
     /// Intra-block contact sums scattered by the pair pass (read and cleared here).
-    pub(super) acc: &'a mut [[f64; 6]],
+    pub(super) acc: &'a mut [Sums],
+    /// The chunk's spheres' rolling compliances, written for the next step.
+    pub(super) roll_c: &'a mut [f64],
     pub(super) s0: usize,
     pub(super) b0: usize,
 }
@@ -351,18 +361,17 @@ pub(super) struct BodyReport {
     pub(super) fast: usize,
 }
 
-/// Sum of sphere `s`'s contact forces and torques from the per-pair array.
+/// Sphere `s`'s contact sums: the intra-block ones `a` (taken) and the cross-block pairs'
+/// forces, torques and count from the per-pair array.
 #[inline(always)]
-pub(super) fn gather(
-    ctx: &BodyCtx,
-    s: usize,
-    mut fs: [f64; 3],
-    mut ts: [f64; 3],
-) -> ([f64; 3], [f64; 3]) {
+pub(super) fn gather(ctx: &BodyCtx, s: usize, a: &mut Sums) -> ([f64; 3], [f64; 3], f64) {
+    let a = std::mem::take(a);
+    let (mut fs, mut ts, mut n) = ([a[0], a[1], a[2]], [a[3], a[4], a[5]], a[6]);
     for &k in &ctx.jlist[ctx.jstart[s] as usize..ctx.jstart[s + 1] as usize] {
         if ctx.active[k as usize] == 0 {
             continue;
         }
+        n += 1.0;
         let o = &ctx.out[k as usize - ctx.cross0];
         for d in 0..3 {
             fs[d] -= o.f[d];
@@ -373,13 +382,24 @@ pub(super) fn gather(
         if ctx.active[k] == 0 {
             continue;
         }
+        n += 1.0;
         let o = &ctx.out[k - ctx.cross0];
         for d in 0..3 {
             fs[d] += o.f[d];
             ts[d] += o.ti[d];
         }
     }
-    (fs, ts)
+    (fs, ts, n)
+}
+
+/// Writes `body`'s rolling compliance for the next step, N / I_min (N its `n` sphere
+/// contacts and its wall contacts, at least one), on each of its spheres.
+#[inline(always)]
+pub(super) fn set_roll_c(cs: &mut ChunkSpheres, body: &Body, n: f64) {
+    let n = (n + body.walls.len() as f64).max(1.0);
+    let c = n / body.inertia.min();
+    let l0 = body.first as usize - cs.s0;
+    cs.roll_c[l0..l0 + body.count as usize].fill(c);
 }
 
 /// The body pass over a chunk: the scalar reference (`Kernel::Scalar`), or with runs of
@@ -396,7 +416,8 @@ pub(super) struct ChunkSpheres<'a> {
     pub(super) pos_r: &'a mut [[f64; 4]],
     pub(super) vel: &'a mut [[f64; 3]],
     pub(super) omega: &'a mut [[f64; 3]],
-    pub(super) acc: &'a mut [[f64; 6]],
+    pub(super) acc: &'a mut [Sums],
+    pub(super) roll_c: &'a mut [f64],
     pub(super) s0: usize,
 }
 
@@ -409,6 +430,7 @@ impl<'a> BodyChunk<'a> {
                 vel: self.vel,
                 omega: self.omega,
                 acc: self.acc,
+                roll_c: self.roll_c,
                 s0: self.s0,
             },
             self.b0,
@@ -433,13 +455,14 @@ pub(super) fn body_forces(
     // or on a container cap that coincides with a table plane): each is damped with
     // m/N, N the wall contacts held from the last step (see `pair_pass`).
     let mut wall_m_eff = None;
+    let mut n = 0.0;
     for s in body.first as usize..(body.first + body.count) as usize {
         let ls = s - cs.s0;
         // Intra-block pairs were summed in pair order by the pair pass; add the
         // cross-block pairs in pair order (those where s is j have i < s, so they come
         // first). The order depends on the blocks only, never on the threads.
-        let a = std::mem::take(&mut cs.acc[ls]);
-        let (mut fs, mut ts) = gather(ctx, s, [a[0], a[1], a[2]], [a[3], a[4], a[5]]);
+        let (mut fs, mut ts, ns) = gather(ctx, s, &mut cs.acc[ls]);
+        n += ns;
         let mask = ctx.wall_mask[s];
         if mask != 0 && !ctx.walls.is_empty() {
             // Only `wall_forces` changes `body.walls`: computed at its first call, this
@@ -451,7 +474,7 @@ pub(super) fn body_forces(
                 s,
                 (&cs.pos_r[ls], &cs.vel[ls], &cs.omega[ls]),
                 mask,
-                wall_m_eff,
+                (wall_m_eff, cs.roll_c[ls]),
                 wc,
                 &mut fs,
                 &mut ts,
@@ -466,6 +489,7 @@ pub(super) fn body_forces(
             t += r.cross(&fsv);
         }
     }
+    set_roll_c(cs, body, n);
     (f, t)
 }
 
@@ -492,12 +516,22 @@ pub(super) fn sphere_walls(
     s: usize,
     (p, v, w): (&[f64; 4], &[f64; 3], &[f64; 3]),
     mask: u64,
-    m_eff: f64,
+    (m_eff, roll_c): (f64, f64),
     wc: &mut Vec<WallContact>,
     fs: &mut [f64; 3],
     ts: &mut [f64; 3],
 ) {
-    wall_forces(ctx, body, s, (*p, *v, *w), mask, m_eff, wc, fs, ts);
+    wall_forces(
+        ctx,
+        body,
+        s,
+        (*p, *v, *w),
+        mask,
+        (m_eff, roll_c),
+        wc,
+        fs,
+        ts,
+    );
 }
 
 /// Writes sphere `s`'s new centre, velocity and spin; returns whether it moved more than
@@ -611,7 +645,7 @@ fn wall_forces(
     s: usize,
     (p, v, w): ([f64; 4], [f64; 3], [f64; 3]),
     mask: u64,
-    m_eff: f64,
+    (m_eff, roll_c): (f64, f64),
     wc: &mut Vec<WallContact>,
     fs: &mut [f64; 3],
     ts: &mut [f64; 3],
@@ -671,6 +705,7 @@ fn wall_forces(
                     .feature_radius(contact.feature)
                     .map_or(r, |rw| r * rw / (r + rw)),
                 m_eff,
+                roll_c,
             };
             let (f, tr) = evaluate(law, ctx.p.rolling, &kin, &mut hist, ctx.p.dt);
             let fv = Vec3::from(f);

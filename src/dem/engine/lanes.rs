@@ -14,7 +14,7 @@
 //! (SSE2, f64×2 halves); `tests/dem_threads.rs` compares it with the scalar kernel.
 
 use super::kernels::{pair_one, Job, PairCtx, PairOut, Sink};
-use crate::dem::contact::History;
+use crate::dem::contact::{History, HOLD_DAMPER, HOLD_SPRING};
 use crate::dem::scene::Rolling;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -447,9 +447,9 @@ fn quad<S: Sink>(
             F4([$e(0), $e(1), $e(2), $e(3)])
         };
     }
-    // The rolling torque's history is read and written by EPSD only (the other models
-    // leave it as it is).
-    let epsd = matches!(ctx.p.rolling, Rolling::Epsd);
+    // The rolling torque's history is read and written by EPSD and constant torque (no
+    // rolling friction leaves it as it is).
+    let keeps_roll = !matches!(ctx.p.rolling, Rolling::None);
     // Each lane's record read whole (one load of a centre and radius), then transposed.
     let pa: [F4; 4] = transpose(ii.map(|i| ctx.pos_r[i]));
     let pb: [F4; 4] = transpose(jj.map(|j| ctx.pos_r[j]));
@@ -460,7 +460,7 @@ fn quad<S: Sink>(
     let vi: V3 = transpose(ii.map(|i| ctx.vel[i]));
     let vj: V3 = transpose(jj.map(|j| ctx.vel[j]));
     let xi: V3 = transpose(hs.map(|h| h.xi));
-    let roll: V3 = if epsd {
+    let roll: V3 = if keeps_roll {
         transpose(hs.map(|h| h.roll))
     } else {
         [z; 3]
@@ -548,20 +548,38 @@ fn quad<S: Sink>(
     let (tr, roll) = match ctx.p.rolling {
         Rolling::None => ([z; 3], roll),
         Rolling::ConstantTorque => {
-            let w2 = dot(&wrel, &wrel);
-            let on = {
-                let (a, b) = (w2.gt(z), mu_r.gt(z));
-                [a[0] & b[0], a[1] & b[1], a[2] & b[2], a[3] & b[3]]
-            };
+            // `contact::constant_torque`, the same operations; lanes without rolling
+            // friction keep zeros.
+            let on = mu_r.gt(z);
             let wn = dot(&wrel, &n);
-            let s = -mu_r * r_eff * f_rep / w2.sqrt();
-            (
+            let wt = [
+                wrel[0] - wn * n[0],
+                wrel[1] - wn * n[1],
+                wrel[2] - wn * n[2],
+            ];
+            let m = to_plane(&roll, &n);
+            let c = lanes!(|l: usize| ctx.roll_c[ii[l]] + ctx.roll_c[jj[l]]);
+            let step = F4::splat(1.0) / (c * dt);
+            let (ks, cs) = (F4::splat(HOLD_SPRING) * step, F4::splat(HOLD_DAMPER) * step);
+            let m = [m[0] - ks * wt[0], m[1] - ks * wt[1], m[2] - ks * wt[2]];
+            let t = [m[0] - cs * wt[0], m[1] - cs * wt[1], m[2] - cs * wt[2]];
+            let t2 = dot(&t, &t);
+            let limit = mu_r * r_eff * f_rep;
+            let cut = t2.gt(limit * limit);
+            let t = if cut.iter().any(|&b| b) {
+                let s = limit / t2.sqrt();
                 [
-                    sel(on, s * (wrel[0] - wn * n[0]), z),
-                    sel(on, s * (wrel[1] - wn * n[1]), z),
-                    sel(on, s * (wrel[2] - wn * n[2]), z),
-                ],
-                roll,
+                    sel(cut, t[0] * s, t[0]),
+                    sel(cut, t[1] * s, t[1]),
+                    sel(cut, t[2] * s, t[2]),
+                ]
+            } else {
+                t
+            };
+            let m: V3 = std::array::from_fn(|d| sel(cut, t[d], m[d]));
+            (
+                std::array::from_fn(|d| sel(on, t[d], z)),
+                std::array::from_fn(|d| sel(on, m[d], roll[d])),
             )
         }
         Rolling::Epsd => {
@@ -623,7 +641,7 @@ fn quad<S: Sink>(
         }
         let h = &mut hist[k];
         h.xi = [xi[0].0[l], xi[1].0[l], xi[2].0[l]];
-        if epsd {
+        if keeps_roll {
             h.roll = [roll[0].0[l], roll[1].0[l], roll[2].0[l]];
         }
         act[k] = 1;

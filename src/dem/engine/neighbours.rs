@@ -401,7 +401,7 @@ impl Simulation {
             .iter()
             .map(|h| u8::from(*h != History::default()))
             .collect();
-        self.acc = vec![[0.0; 6]; ns];
+        self.acc = vec![[0.0; 7]; ns];
         self.pairs.consts = pi
             .iter()
             .zip(&pj)
@@ -529,6 +529,7 @@ impl Simulation {
         s.vel = perm(&s.vel, old_of_new);
         s.omega = perm(&s.omega, old_of_new);
         s.body_mass = perm(&s.body_mass, old_of_new);
+        s.roll_c = perm(&s.roll_c, old_of_new);
         s.material = perm(&s.material, old_of_new);
         s.offset = perm(&s.offset, old_of_new);
         s.at_build = perm(&s.at_build, old_of_new);
