@@ -700,10 +700,22 @@ fn constant_torque_is_cdt_when_rolling_and_a_stiff_spring_when_held() {
         let held = 0.4 * inertia * w / dt;
         let want = full.min(held);
         assert!(tr[1] < 0.0 && tr[0] == 0.0 && tr[2] == 0.0, "{tr:?}");
-        assert!((-tr[1] / want - 1.0).abs() < 1e-12, "ω {w}: {} vs {want}", -tr[1]);
+        assert!(
+            (-tr[1] / want - 1.0).abs() < 1e-12,
+            "ω {w}: {} vs {want}",
+            -tr[1]
+        );
         // The history keeps the spring's part: all of the torque once it is cut.
-        let spring = if held > full { full } else { 0.1 * inertia * w / dt };
-        assert!((-h.roll[1] / spring - 1.0).abs() < 1e-12, "ω {w}: {:?}", h.roll);
+        let spring = if held > full {
+            full
+        } else {
+            0.1 * inertia * w / dt
+        };
+        assert!(
+            (-h.roll[1] / spring - 1.0).abs() < 1e-12,
+            "ω {w}: {:?}",
+            h.roll
+        );
     }
 }
 
