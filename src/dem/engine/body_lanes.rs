@@ -18,8 +18,8 @@
 //! `tests/dem_threads.rs` holds the scalar kernel's bits against these.
 
 use super::kernels::{
-    body_forces, body_one, gather, leap, note, place, set_roll_c, sphere_walls, wall_mass,
-    BodyChunk, BodyCtx, BodyReport, ChunkSpheres, Rot,
+    body_forces, body_one, gather, leap, note, place, roll_c, sphere_walls, wall_mass, BodyChunk,
+    BodyCtx, BodyReport, ChunkSpheres, Rot,
 };
 use super::lanes::{cross, dot, Kernel, F4, V3, W};
 use super::Body;
@@ -141,7 +141,7 @@ fn points(
             let mc = (m_eff, cs.roll_c[ls]);
             sphere_walls(ctx, body, s, pvw, mask, mc, wc, &mut fs, &mut ts);
         }
-        set_roll_c(cs, body, n);
+        cs.roll_c[ls] = roll_c(body, n);
         f += Vec3::from(fs);
         t += Vec3::from(ts);
         // body_one, one sphere at the centre

@@ -396,10 +396,20 @@ pub(super) fn gather(ctx: &BodyCtx, s: usize, a: &mut Sums) -> ([f64; 3], [f64; 
 /// contacts and its wall contacts, at least one), on each of its spheres.
 #[inline(always)]
 pub(super) fn set_roll_c(cs: &mut ChunkSpheres, body: &Body, n: f64) {
-    let n = (n + body.walls.len() as f64).max(1.0);
-    let c = n / body.inertia.min();
+    let c = roll_c(body, n);
     let l0 = body.first as usize - cs.s0;
     cs.roll_c[l0..l0 + body.count as usize].fill(c);
+}
+
+/// `body`'s rolling compliance N / I_min from its `n` sphere contacts (`set_roll_c`).
+#[inline(always)]
+pub(super) fn roll_c(body: &Body, n: f64) -> f64 {
+    let n = (n + body.walls.len() as f64).max(1.0);
+    // The smallest moment by comparisons (the moments are finite and positive: the same
+    // value as `f64::min`, without its NaN handling).
+    let i = &body.inertia;
+    let lo = if i.y < i.x { i.y } else { i.x };
+    n / if i.z < lo { i.z } else { lo }
 }
 
 /// The body pass over a chunk: the scalar reference (`Kernel::Scalar`), or with runs of
