@@ -28,7 +28,8 @@ use super::scene::{Checked, Region, Rolling, RunOptions, Scene, WallSpec};
 use super::shape::MassProps;
 use super::snapshot::{BodySnap, Snapshot, SphereSnap};
 use kernels::{
-    body_kernel, BodyChunk, BodyCtx, BodyReport, PairCtx, PairOut, PairTask, Rot, Scatter, Sink,
+    body_kernel, BodyChunk, BodyCtx, BodyReport, Near, PairCtx, PairOut, PairTask, Rot, Scatter,
+    Sink, MOVED, MOVED_NEAR,
 };
 use nalgebra::UnitQuaternion;
 use rayon::prelude::*;
@@ -159,6 +160,8 @@ struct Spheres {
     offset: Vec<[f64; 3]>,
     /// Centre at the last neighbour rebuild.
     at_build: Vec<[f64; 3]>,
+    /// Centre when the near list was made (`build_near`).
+    at_near: Vec<[f64; 3]>,
     /// Verlet skin, set at each rebuild from the sphere's speed (see `rebuild`).
     skin: Vec<f64>,
     /// Walls that may touch the sphere until the next rebuild (bit k = wall k).
@@ -199,6 +202,10 @@ struct Pairs {
     /// First cross-block pair.
     cross0: usize,
     blocks: Vec<Block>,
+    /// The near list (`kernels::Near`): listed pairs within the near skin, their spheres.
+    near_k: Vec<u32>,
+    near_i: Vec<u32>,
+    near_j: Vec<u32>,
 }
 
 impl Default for Pairs {
@@ -220,6 +227,9 @@ impl Default for Pairs {
             intra: Vec::new(),
             cross0: 0,
             blocks: Vec::new(),
+            near_k: Vec::new(),
+            near_i: Vec::new(),
+            near_j: Vec::new(),
         }
     }
 }
@@ -335,6 +345,9 @@ const SORT_EVERY: u64 = 16;
 const SKIN_STEPS: f64 = 20.0;
 /// …but at most this many largest radii.
 const SKIN_CAP_RADII: f64 = 2.0;
+/// The near list's skin, in smallest radii (`build_near`): 0.08–0.25 gave the same CPU
+/// time within the noise on the 2 000- and 10 000-sphere pours.
+const NEAR_SKIN_RADII: f64 = 0.15;
 
 /// A simulation in progress: build with [`Simulation::new`], advance with
 /// [`Simulation::run_steps`] or [`Simulation::run`].
@@ -362,6 +375,10 @@ pub struct Simulation {
     /// pair pass, read and cleared by the body pass).
     acc: Vec<[f64; 6]>,
     need_rebuild: bool,
+    /// The near list is to be made again before the next pair pass (`build_near`).
+    need_near: bool,
+    /// Its skin: a listed pair is near within r_i + r_j + gap + this.
+    near_skin: f64,
     rebuilds: u64,
     /// The body pass's chunks (`cut_bodies`) and the (rebuilds, bodies, spheres) they were
     /// cut for.
@@ -440,6 +457,8 @@ impl Simulation {
             pairs: Pairs::default(),
             acc: Vec::new(),
             need_rebuild: true,
+            need_near: true,
+            near_skin: NEAR_SKIN_RADII * r_min,
             rebuilds: 0,
             body_cuts: (None, Vec::new()),
             pass_s: [0.0; 3],
@@ -549,6 +568,8 @@ impl Simulation {
             (Kernel::Avx, b) | (Kernel::Sse2, b @ Kernel::Scalar) => b,
             (Kernel::Sse2, _) => Kernel::Sse2,
         };
+        // Only the vector kernels use the near list: made again for them.
+        self.need_near = true;
     }
     /// Chooses the neighbour search's grid (to compare them: both give the same bits).
     pub fn set_cell_index(&mut self, c: CellIndex) {
@@ -838,6 +859,10 @@ impl Simulation {
         let t0 = std::time::Instant::now();
         if self.need_rebuild {
             self.rebuild();
+            self.need_near = true;
+        }
+        if self.need_near {
+            self.build_near();
         }
         // Fixed walls stand where `new` put them: recomputed only where one moves.
         if self.walls.iter().any(|w| w.motion.is_some()) {
@@ -939,6 +964,11 @@ impl Simulation {
             consts: &self.pairs.consts,
             overlap_limit: self.max_overlap_fraction,
             material: &self.sph.material,
+            near: Near {
+                k: &self.pairs.near_k,
+                i: &self.pairs.near_i,
+                j: &self.pairs.near_j,
+            },
         };
         // Tasks: each block's intra pairs (scattered into the block's sums), then chunks of
         // the cross pairs (stored). Every pair's result is independent of the tasks.
@@ -1229,13 +1259,15 @@ impl Simulation {
             offset: &self.sph.offset,
             at_build: &self.sph.at_build,
             skin: &self.sph.skin,
+            at_near: &self.sph.at_near,
+            near_half2: (0.5 * self.near_skin) * (0.5 * self.near_skin),
             wall_mask: &self.sph.wall_mask,
             walls: &self.walls,
             wall_now: &self.wall_now,
             kernel: self.kernel,
         };
         let merge = |a: BodyReport, b: BodyReport| BodyReport {
-            moved: a.moved || b.moved,
+            moved: a.moved | b.moved,
             bad: match (a.bad, b.bad) {
                 (Some(x), Some(y)) => Some(if y.0 < x.0 { y } else { x }),
                 (x, None) => x,
@@ -1270,8 +1302,11 @@ impl Simulation {
                 ),
             ));
         }
-        if rep.moved {
+        if rep.moved & MOVED != 0 {
             self.need_rebuild = true;
+        }
+        if rep.moved & MOVED_NEAR != 0 {
+            self.need_near = true;
         }
         Ok(())
     }

@@ -121,7 +121,7 @@ fn points(
     rep: &mut BodyReport,
 ) -> usize {
     let dt = ctx.p.dt;
-    let mut moved = false;
+    let mut moved = 0;
     let mut run = bodies.len();
     for (kb, body) in bodies.iter_mut().enumerate() {
         if !matches!(body.rot, Rot::Point) {
@@ -273,13 +273,17 @@ fn place4(
     let d2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
     let hs = F4::splat(0.5) * F4(std::array::from_fn(|ln| ctx.skin[s[ln]]));
     let moved = d2.gt(hs * hs);
+    let xn: V3 = std::array::from_fn(|c| F4(std::array::from_fn(|ln| ctx.at_near[s[ln]][c])));
+    let e = [x[0] - xn[0], x[1] - xn[1], x[2] - xn[2]];
+    let dn2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+    let moved_near = dn2.gt(F4::splat(ctx.near_half2));
     for ln in 0..W {
         let ls = s[ln] - cs.s0;
         let radius = cs.pos_r[ls][3];
         cs.pos_r[ls] = [x[0].0[ln], x[1].0[ln], x[2].0[ln], radius];
         cs.vel[ls] = [v[0].0[ln], v[1].0[ln], v[2].0[ln]];
         cs.omega[ls] = [w[0].0[ln], w[1].0[ln], w[2].0[ln]];
-        rep.moved |= moved[ln];
+        rep.moved |= u8::from(moved[ln]) | u8::from(moved_near[ln]) << 1;
     }
 }
 

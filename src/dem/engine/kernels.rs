@@ -31,6 +31,21 @@ pub(super) struct PairCtx<'a> {
     pub(super) group_next: &'a [AtomicU32],
     pub(super) overlap_limit: f64,
     pub(super) material: &'a [u16],
+    /// The near list (`Near`), which the vector lanes test instead of every listed pair
+    /// (empty, and unused, with the scalar kernel).
+    pub(super) near: Near<'a>,
+}
+
+/// The listed pairs that may touch until some sphere has moved half the near skin since
+/// the near list was made (`Simulation::build_near`): their indices (increasing) and
+/// spheres. Every other listed pair is apart until then, and was found apart (its
+/// history cleared) when the list was made: testing only these gives the same contacts,
+/// in the same order, as testing every listed pair.
+#[derive(Clone, Copy)]
+pub(super) struct Near<'a> {
+    pub(super) k: &'a [u32],
+    pub(super) i: &'a [u32],
+    pub(super) j: &'a [u32],
 }
 
 #[inline(always)]
@@ -323,6 +338,9 @@ pub(super) struct BodyCtx<'a> {
     pub(super) offset: &'a [[f64; 3]],
     pub(super) at_build: &'a [[f64; 3]],
     pub(super) skin: &'a [f64],
+    /// Centres when the near list was made, and (half the near skin)².
+    pub(super) at_near: &'a [[f64; 3]],
+    pub(super) near_half2: f64,
     pub(super) wall_mask: &'a [u64],
     pub(super) walls: &'a [WallSpec],
     pub(super) wall_now: &'a [WallNow],
@@ -343,8 +361,9 @@ pub(super) struct BodyChunk<'a> {
 
 #[derive(Clone, Debug, Default)]
 pub(super) struct BodyReport {
-    /// Whether a sphere moved more than half its skin since the rebuild: rebuild.
-    pub(super) moved: bool,
+    /// `MOVED` where a sphere moved more than half its skin since the rebuild (rebuild),
+    /// `MOVED_NEAR` more than half the near skin since the near list was made.
+    pub(super) moved: u8,
     /// First (lowest index) body with a non-finite state, and what.
     pub(super) bad: Option<(usize, String)>,
     pub(super) speed2: f64,
@@ -500,8 +519,14 @@ pub(super) fn sphere_walls(
     wall_forces(ctx, body, s, (*p, *v, *w), mask, m_eff, wc, fs, ts);
 }
 
-/// Writes sphere `s`'s new centre, velocity and spin; returns whether it moved more than
-/// half its skin since the rebuild.
+/// `BodyReport::moved`: the rebuild is due.
+pub(super) const MOVED: u8 = 1;
+/// `BodyReport::moved`: the near list is due.
+pub(super) const MOVED_NEAR: u8 = 2;
+
+/// Writes sphere `s`'s new centre, velocity and spin; returns `MOVED` if it moved more
+/// than half its skin since the rebuild, `MOVED_NEAR` more than half the near skin since
+/// the near list was made.
 #[inline(always)]
 pub(super) fn place(
     ctx: &BodyCtx,
@@ -510,7 +535,7 @@ pub(super) fn place(
     x: [f64; 3],
     v: [f64; 3],
     w: [f64; 3],
-) -> bool {
+) -> u8 {
     let ls = s - cs.s0;
     let radius = cs.pos_r[ls][3];
     cs.pos_r[ls] = [x[0], x[1], x[2], radius];
@@ -520,7 +545,9 @@ pub(super) fn place(
     let d2 = (x[0] - xb[0]).powi(2) + (x[1] - xb[1]).powi(2) + (x[2] - xb[2]).powi(2);
     let half = 0.5 * ctx.skin[s];
     // d2 > half² exactly when d2 / half² > 1 in floating point (positive finite).
-    d2 > half * half
+    let xn = ctx.at_near[s];
+    let dn2 = (x[0] - xn[0]).powi(2) + (x[1] - xn[1]).powi(2) + (x[2] - xn[2]).powi(2);
+    u8::from(d2 > half * half) | u8::from(dn2 > ctx.near_half2) << 1
 }
 
 /// Notes body `bidx`'s state in the report (bodies in index order: the first bad one and

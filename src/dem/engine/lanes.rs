@@ -13,7 +13,7 @@
 //! enabled (f64×4, chosen at run time when the CPU has it) and at the x86-64 baseline
 //! (SSE2, f64×2 halves); `tests/dem_threads.rs` compares it with the scalar kernel.
 
-use super::kernels::{pair_one, Job, PairCtx, PairOut, Sink};
+use super::kernels::{pair_one, Job, Near, PairCtx, PairOut, Sink};
 use crate::dem::contact::History;
 use crate::dem::scene::Rolling;
 use std::ops::{Add, Div, Mul, Neg, Sub};
@@ -176,74 +176,81 @@ fn runs<S: Sink, const AVX: bool>(ctx: &PairCtx, job: Job<S>) -> (f64, usize) {
     let mut worst = (0.0f64, usize::MAX);
     let mut touching = [0u32; RUN];
     let n = hist.len();
-    let mut r0 = 0;
-    while r0 < n {
-        let r1 = (r0 + RUN).min(n);
-        let (h, a) = (&mut hist[r0..r1], &mut act[r0..r1]);
+    // Only the near pairs of the task (`Near`): the touching ones among all listed pairs,
+    // in order.
+    let near = ctx.near;
+    let x0 = near.k.partition_point(|&k| (k as usize) < start);
+    let x1 = near.k.partition_point(|&k| (k as usize) < start + n);
+    let mut x = x0;
+    while x < x1 {
+        let y = (x + RUN).min(x1);
+        let part = Near {
+            k: &near.k[x..y],
+            i: &near.i[x..y],
+            j: &near.j[x..y],
+        };
         #[cfg(target_arch = "x86_64")]
         #[allow(unsafe_code)]
         let m = if AVX {
             // SAFETY: `AVX` is true only in `run_avx`, which runs where the CPU has AVX.
-            unsafe { touching_avx(ctx, start, r0, h, a, &mut touching) }
+            unsafe { touching_avx(ctx, start, part, hist, act, &mut touching) }
         } else {
-            touching_of(ctx, start, r0, h, a, &mut touching)
+            touching_of(ctx, start, part, hist, act, &mut touching)
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let m = touching_of(ctx, start, r0, h, a, &mut touching);
-        let mut q = 0;
-        while q + W <= m {
-            let mut ks = [0usize; W];
-            for l in 0..W {
-                ks[l] = touching[q + l] as usize;
-            }
-            quad(ctx, start, &ks, sink, hist, act, &mut worst);
-            q += W;
-        }
-        for &k in &touching[q..m] {
-            let k = k as usize;
-            pair_aside(
-                ctx,
-                k,
-                start + k,
-                sink,
-                &mut hist[k],
-                &mut act[k],
-                &mut worst,
-            );
-        }
-        r0 = r1;
+        let m = touching_of(ctx, start, part, hist, act, &mut touching);
+        contacts(ctx, start, &touching[..m], sink, hist, act, &mut worst);
+        x = y;
     }
     worst
 }
 
-/// The contact test of the scalar kernel (`Geom::apart`) over the task's pairs `r0 ..
-/// r0 + act.len()` (at most `RUN`), whose `hist` and `act` are given: the touching ones'
-/// task indices are written to `touching` in order, their count returned. The outcome is
-/// kept as a list index instead of a branch (the branch mispredicts on about a third of
-/// the pairs); a pair that was in contact and no longer is has its history cleared (rare).
-/// Out of line, over zipped slices: inside the lanes' function this loop kept its values
-/// on the stack and checked five bounds a pair, and took 47 % of that function's samples
-/// in a 10 000-sphere pour.
+/// The touching pairs `touching` (task indices, increasing) through the lanes, four at a
+/// time, the last few through the scalar law.
+#[inline(always)]
+fn contacts<S: Sink>(
+    ctx: &PairCtx,
+    start: usize,
+    touching: &[u32],
+    sink: &mut S,
+    hist: &mut [History],
+    act: &mut [u8],
+    worst: &mut (f64, usize),
+) {
+    let mut quads = touching.chunks_exact(W);
+    for q in &mut quads {
+        let ks: [usize; W] = std::array::from_fn(|l| q[l] as usize);
+        quad(ctx, start, &ks, sink, hist, act, worst);
+    }
+    for &k in quads.remainder() {
+        let k = k as usize;
+        pair_aside(ctx, k, start + k, sink, &mut hist[k], &mut act[k], worst);
+    }
+}
+
+/// The contact test of the scalar kernel (`Geom::apart`) over a piece of a task's near
+/// pairs `near` (at most `RUN` of them; `hist` and `act` are the task's): the touching
+/// ones' task indices are written to `touching` in order, their count returned. The
+/// outcome is kept as a list index instead of a branch (the branch mispredicts on a good
+/// part of the pairs); a pair that was in contact and no longer is has its history
+/// cleared (rare). Out of line: inside the lanes' function this loop kept its values on
+/// the stack, and took 47 % of that function's samples in a 10 000-sphere pour.
 #[inline(never)]
 fn touching_of(
     ctx: &PairCtx,
     start: usize,
-    r0: usize,
+    near: Near,
     hist: &mut [History],
     act: &mut [u8],
     touching: &mut [u32; RUN],
 ) -> usize {
     let gap = ctx.p.gap;
-    let n = act.len();
-    let (ii, jj) = (
-        &ctx.i[start + r0..start + r0 + n],
-        &ctx.j[start + r0..start + r0 + n],
-    );
     let pos = ctx.pos_r;
     let mut m = 0;
-    for (k, (((&i, &j), a), h)) in ii.iter().zip(jj).zip(act.iter_mut()).zip(hist).enumerate() {
+    for ((&kk, &i), &j) in near.k.iter().zip(near.i).zip(near.j) {
+        let k = kk as usize - start;
         let apart = apart(&pos[i as usize], &pos[j as usize], gap);
-        note_touching(touching, &mut m, r0 + k, apart, a, h);
+        note_touching(touching, &mut m, k, apart, &mut act[k], &mut hist[k]);
     }
     m
 }
@@ -298,12 +305,50 @@ const PACK: [std::arch::x86_64::__m128i; 16] = {
     unsafe { std::mem::transmute::<[[i32; 4]; 16], [std::arch::x86_64::__m128i; 16]>(t) }
 };
 
-/// `touching_of` four pairs at a time in AVX registers, with the same bits: per pair one
-/// load of each sphere's `[x, y, z, r]`, the difference `b + (−a)` in x, y, z (IEEE
-/// `b − a` is `b + (−a)`) and the sum `b₃ + a₃` (= `a₃ + b₃`) in the fourth lane, plus
-/// `[0, 0, 0, gap]`, squared (adding +0 to x, y, z changes at most the sign of a zero,
-/// which the square drops); the four squares transposed, `d² = (x² + y²) + z²` as in the
-/// scalar test, compared with `(r_a + r_b + gap)²`. Nothing is fused: only AVX is enabled.
+/// Four pairs' `d² = (x² + y²) + z²` and `(r_a + r_b + g)²` (`g` in the fourth lane of
+/// `g`, zeros in the others; see `touching_avx`), each sphere's `[x, y, z, r]` one load.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn sums4(
+    pos: &[[f64; 4]],
+    i4: &[u32],
+    j4: &[u32],
+    g: std::arch::x86_64::__m256d,
+) -> (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d) {
+    use std::arch::x86_64::*;
+    let neg = _mm256_castsi256_pd(_mm256_set_epi64x(0, i64::MIN, i64::MIN, i64::MIN));
+    let sq = |l: usize| {
+        let (a, b) = (&pos[i4[l] as usize], &pos[j4[l] as usize]);
+        // SAFETY: `a` and `b` are four f64 each; unaligned loads.
+        let (va, vb) = unsafe { (_mm256_loadu_pd(a.as_ptr()), _mm256_loadu_pd(b.as_ptr())) };
+        let e = _mm256_add_pd(_mm256_add_pd(vb, _mm256_xor_pd(va, neg)), g);
+        _mm256_mul_pd(e, e)
+    };
+    let (s0, s1, s2, s3) = (sq(0), sq(1), sq(2), sq(3));
+    let t0 = _mm256_unpacklo_pd(s0, s1);
+    let t1 = _mm256_unpackhi_pd(s0, s1);
+    let t2 = _mm256_unpacklo_pd(s2, s3);
+    let t3 = _mm256_unpackhi_pd(s2, s3);
+    let x = _mm256_permute2f128_pd::<0x20>(t0, t2);
+    let z = _mm256_permute2f128_pd::<0x31>(t0, t2);
+    let y = _mm256_permute2f128_pd::<0x20>(t1, t3);
+    let c = _mm256_permute2f128_pd::<0x31>(t1, t3);
+    (_mm256_add_pd(_mm256_add_pd(x, y), z), c)
+}
+
+/// `touching_of` four pairs at a time in AVX registers, with the same bits (`sums4`): per
+/// pair one load of each sphere's `[x, y, z, r]`, the difference `b + (−a)` in x, y, z
+/// (IEEE `b − a` is `b + (−a)`) and the sum `b₃ + a₃` (= `a₃ + b₃`) in the fourth lane,
+/// plus `[0, 0, 0, gap]`, squared (adding +0 to x, y, z changes at most the sign of a
+/// zero, which the square drops); the four squares transposed, `d² = (x² + y²) + z²` as
+/// in the scalar test, compared with `(r_a + r_b + gap)²`. Nothing is fused: only AVX is
+/// enabled. The touching ones' task indices, from `near.k`, are packed by a lane
+/// permutation and stored four at once.
 ///
 /// # Safety
 /// The CPU must have AVX.
@@ -313,79 +358,162 @@ const PACK: [std::arch::x86_64::__m128i; 16] = {
 unsafe fn touching_avx(
     ctx: &PairCtx,
     start: usize,
-    r0: usize,
+    near: Near,
     hist: &mut [History],
     act: &mut [u8],
     touching: &mut [u32; RUN],
 ) -> usize {
     use std::arch::x86_64::*;
-    let n = act.len();
-    let base = start + r0;
-    let (ii, jj) = (&ctx.i[base..base + n], &ctx.j[base..base + n]);
+    let n = near.k.len();
     let pos = ctx.pos_r;
-    let neg = _mm256_castsi256_pd(_mm256_set_epi64x(0, i64::MIN, i64::MIN, i64::MIN));
     let g = _mm256_set_pd(ctx.p.gap, 0.0, 0.0, 0.0);
     let zero = _mm256_setzero_pd();
+    let base = _mm_set1_epi32(start as i32);
     let mut m = 0;
-    let quads = ii
+    let quads = near
+        .k
         .chunks_exact(4)
-        .zip(jj.chunks_exact(4))
-        .zip(act.chunks_exact_mut(4).zip(hist.chunks_exact_mut(4)));
-    for (q, ((i4, j4), (a4, h4))) in quads.enumerate() {
-        let k = r0 + 4 * q;
-        let sq = |l: usize| {
-            let (a, b) = (&pos[i4[l] as usize], &pos[j4[l] as usize]);
-            // SAFETY: `a` and `b` are four f64 each; unaligned loads.
-            let (va, vb) = unsafe { (_mm256_loadu_pd(a.as_ptr()), _mm256_loadu_pd(b.as_ptr())) };
-            let e = _mm256_add_pd(_mm256_add_pd(vb, _mm256_xor_pd(va, neg)), g);
-            _mm256_mul_pd(e, e)
-        };
-        let (s0, s1, s2, s3) = (sq(0), sq(1), sq(2), sq(3));
-        let t0 = _mm256_unpacklo_pd(s0, s1);
-        let t1 = _mm256_unpackhi_pd(s0, s1);
-        let t2 = _mm256_unpacklo_pd(s2, s3);
-        let t3 = _mm256_unpackhi_pd(s2, s3);
-        let x = _mm256_permute2f128_pd::<0x20>(t0, t2);
-        let z = _mm256_permute2f128_pd::<0x31>(t0, t2);
-        let y = _mm256_permute2f128_pd::<0x20>(t1, t3);
-        let c = _mm256_permute2f128_pd::<0x31>(t1, t3);
-        let d2 = _mm256_add_pd(_mm256_add_pd(x, y), z);
+        .zip(near.i.chunks_exact(4).zip(near.j.chunks_exact(4)));
+    for (k4, (i4, j4)) in quads {
+        // SAFETY: the CPU has AVX (as this function needs).
+        let (d2, c) = unsafe { sums4(pos, i4, j4, g) };
         let apart = _mm256_or_pd(
             _mm256_cmp_pd::<_CMP_GE_OQ>(d2, c),
             _mm256_cmp_pd::<_CMP_EQ_OQ>(d2, zero),
         );
         let bits = _mm256_movemask_pd(apart) as usize;
-        // The touching ones listed in order: four indices stored at once (the room past
-        // `RUN` takes what a run's last quad writes beyond its count), `m` advanced by
-        // their number.
         let keep = !bits & 15;
-        let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), PACK[keep]);
-        // (`m ≤ k − r0 ≤ RUN − 4`: the slice is always in bounds.)
+        // SAFETY: `k4` holds four u32; an unaligned load.
+        let kv = unsafe { _mm_loadu_si128(k4.as_ptr().cast()) };
+        let local = _mm_sub_epi32(kv, base);
+        let idx = _mm_castps_si128(_mm_permutevar_ps(_mm_castsi128_ps(local), PACK[keep]));
+        // (`m ≤ 4 q ≤ RUN − 4` for the q-th quad: the slice is always in bounds.)
         let slot = &mut touching[m..m + 4];
         // SAFETY: `slot` holds four u32; an unaligned store.
         unsafe { _mm_storeu_si128(slot.as_mut_ptr().cast(), idx) };
         m += (0x4332_3221_3221_2110_u64 >> (4 * keep) & 15) as usize; // popcount of keep
                                                                       // A pair that was in contact and is now apart (rare): its history cleared.
-        let was = a4
+        let ks: [usize; 4] = std::array::from_fn(|l| k4[l] as usize - start);
+        let was = ks
             .iter()
             .enumerate()
-            .fold(0, |w, (l, &x)| w | (usize::from(x != 0) << l));
+            .fold(0, |w, (l, &k)| w | (usize::from(act[k] != 0) << l));
         if was & bits != 0 {
-            for l in 0..4 {
+            for (l, &k) in ks.iter().enumerate() {
                 if (was & bits) >> l & 1 != 0 {
-                    h4[l] = History::default();
-                    a4[l] = 0;
+                    hist[k] = History::default();
+                    act[k] = 0;
                 }
             }
         }
     }
     let done = n - n % 4;
     let gap = ctx.p.gap;
-    for k in done..n {
-        let apart = apart(&pos[ii[k] as usize], &pos[jj[k] as usize], gap);
-        note_touching(touching, &mut m, r0 + k, apart, &mut act[k], &mut hist[k]);
+    for q in done..n {
+        let k = near.k[q] as usize - start;
+        let apart = apart(&pos[near.i[q] as usize], &pos[near.j[q] as usize], gap);
+        note_touching(touching, &mut m, k, apart, &mut act[k], &mut hist[k]);
     }
     m
+}
+
+/// The near list of pairs `(i, j)` (`Simulation::build_near`): the pairs closer than
+/// r_i + r_j + `reach` written to `out` (index, i, j; room for every pair and four more),
+/// their count returned; the others' history cleared where they were active.
+pub(super) fn near_list(
+    kernel: Kernel,
+    pos: &[[f64; 4]],
+    (i, j): (&[u32], &[u32]),
+    reach: f64,
+    (hist, act): (&mut [History], &mut [u8]),
+    out: (&mut [u32], &mut [u32], &mut [u32]),
+) -> usize {
+    let n = i.len();
+    let mut m = 0;
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if kernel == Kernel::Avx {
+        // SAFETY: `Kernel::Avx` is only chosen where the CPU reports AVX.
+        #[allow(unsafe_code)]
+        unsafe {
+            (m, done) = near_avx(pos, (i, j), reach, out.0, out.1, out.2);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = kernel;
+    let (ok, oi, oj) = out;
+    for k in done..n {
+        let (a, b) = (pos[i[k] as usize], pos[j[k] as usize]);
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let c = a[3] + b[3] + reach;
+        let near = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < c * c;
+        ok[m] = k as u32;
+        oi[m] = i[k];
+        oj[m] = j[k];
+        m += usize::from(near);
+    }
+    // The pairs left out, in the gaps between the near ones: apart, so a pair active
+    // last step has its history cleared, as the contact test does.
+    let mut next = 0;
+    for &k in ok[..m].iter().chain(std::iter::once(&(n as u32))) {
+        for q in next..k as usize {
+            if act[q] != 0 {
+                hist[q] = History::default();
+                act[q] = 0;
+            }
+        }
+        next = k as usize + 1;
+    }
+    m
+}
+
+/// `near_list`'s test four pairs at a time: returns the near count and the pairs done
+/// (all but the last `n % 4`).
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[allow(unsafe_code)]
+unsafe fn near_avx(
+    pos: &[[f64; 4]],
+    (i, j): (&[u32], &[u32]),
+    reach: f64,
+    ok: &mut [u32],
+    oi: &mut [u32],
+    oj: &mut [u32],
+) -> (usize, usize) {
+    use std::arch::x86_64::*;
+    let g = _mm256_set_pd(reach, 0.0, 0.0, 0.0);
+    let mut m = 0;
+    let quads = i.chunks_exact(4).zip(j.chunks_exact(4));
+    let done = i.len() - i.len() % 4;
+    for (q, (i4, j4)) in quads.enumerate() {
+        // SAFETY: the CPU has AVX (as this function needs).
+        let (d2, c) = unsafe { sums4(pos, i4, j4, g) };
+        let keep = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d2, c)) as usize;
+        let perm = PACK[keep];
+        let pack = |v: __m128i| _mm_castps_si128(_mm_permutevar_ps(_mm_castsi128_ps(v), perm));
+        let k = (4 * q) as i32;
+        // SAFETY: `i4`, `j4` hold four u32 each; unaligned loads.
+        let (vi, vj) = unsafe {
+            (
+                _mm_loadu_si128(i4.as_ptr().cast()),
+                _mm_loadu_si128(j4.as_ptr().cast()),
+            )
+        };
+        let vk = _mm_set_epi32(k + 3, k + 2, k + 1, k);
+        // (`m ≤ 4 q`: each slot is within the room for every pair.)
+        let (sk, si, sj) = (&mut ok[m..m + 4], &mut oi[m..m + 4], &mut oj[m..m + 4]);
+        // SAFETY: each slot holds four u32; unaligned stores.
+        unsafe {
+            _mm_storeu_si128(sk.as_mut_ptr().cast(), pack(vk));
+            _mm_storeu_si128(si.as_mut_ptr().cast(), pack(vi));
+            _mm_storeu_si128(sj.as_mut_ptr().cast(), pack(vj));
+        }
+        m += (0x4332_3221_3221_2110_u64 >> (4 * keep) & 15) as usize; // popcount of keep
+    }
+    (m, done)
 }
 
 /// `pair_one` out of line, for the few pairs the lanes leave to the scalar law: kept out

@@ -492,6 +492,46 @@ impl Simulation {
         self.sph.at_build = self.sph.pos_r.iter().map(|p| [p[0], p[1], p[2]]).collect();
     }
 
+    /// Makes the near list: the listed pairs within r_i + r_j + gap + the near skin
+    /// (with 1 % to spare for rounding), in pair order, for the vector kernels. A pair
+    /// left out is apart now, so its history is cleared here as the contact test would
+    /// (if it was active); and it stays apart until some sphere has moved half the near
+    /// skin since (`place` reports it, and the list is made again before the next pair
+    /// pass), so the lanes test only these pairs and find the same contacts.
+    pub(super) fn build_near(&mut self) {
+        self.need_near = false;
+        let pr = &self.sph.pos_r;
+        self.sph.at_near.clear();
+        self.sph
+            .at_near
+            .extend(pr.iter().map(|p| [p[0], p[1], p[2]]));
+        let p = &mut self.pairs;
+        p.near_k.clear();
+        p.near_i.clear();
+        p.near_j.clear();
+        if self.kernel == Kernel::Scalar {
+            return;
+        }
+        let reach = self.p.gap + 1.01 * self.near_skin;
+        let n = p.i.len();
+        // Room for every pair: each is stored at the list's end, which advances past the
+        // near ones only (no branch on the test, taken by about half the pairs).
+        p.near_k.resize(n + 4, 0);
+        p.near_i.resize(n + 4, 0);
+        p.near_j.resize(n + 4, 0);
+        let m = super::lanes::near_list(
+            self.kernel,
+            pr,
+            (&p.i, &p.j),
+            reach,
+            (&mut p.hist, &mut p.active),
+            (&mut p.near_k, &mut p.near_i, &mut p.near_j),
+        );
+        p.near_k.truncate(m);
+        p.near_i.truncate(m);
+        p.near_j.truncate(m);
+    }
+
     /// Reorders bodies (and their sphere blocks) by the grid cell of their first sphere.
     /// Returns, for each new sphere index, its old index.
     fn spatial_sort(&mut self, cell_of: &dyn Fn(&[f64; 4]) -> usize) -> Vec<u32> {
