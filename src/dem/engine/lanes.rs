@@ -305,40 +305,33 @@ const PACK: [std::arch::x86_64::__m128i; 16] = {
     unsafe { std::mem::transmute::<[[i32; 4]; 16], [std::arch::x86_64::__m128i; 16]>(t) }
 };
 
-/// Four pairs' `d² = (x² + y²) + z²` and `(r_a + r_b + g)²` (`g` in the fourth lane of
-/// `g`, zeros in the others; see `touching_avx`), each sphere's `[x, y, z, r]` one load.
-///
-/// # Safety
-/// The CPU must have AVX.
+/// Four pairs' `(d², (r_a + r_b + g)²)` as two `__m256d` (`g` in the fourth lane of `g`,
+/// zeros in the others; see `touching_avx`), each sphere's `[x, y, z, r]` one load. A
+/// macro, for the AVX functions (`pos`, `i4`, `j4` four sphere indices each): as a
+/// function of its own it was called once per quad, its results returned through memory
+/// (3–4 % of the pour's samples).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-#[inline]
-#[allow(unsafe_code)]
-unsafe fn sums4(
-    pos: &[[f64; 4]],
-    i4: &[u32],
-    j4: &[u32],
-    g: std::arch::x86_64::__m256d,
-) -> (std::arch::x86_64::__m256d, std::arch::x86_64::__m256d) {
-    use std::arch::x86_64::*;
-    let neg = _mm256_castsi256_pd(_mm256_set_epi64x(0, i64::MIN, i64::MIN, i64::MIN));
-    let sq = |l: usize| {
-        let (a, b) = (&pos[i4[l] as usize], &pos[j4[l] as usize]);
-        // SAFETY: `a` and `b` are four f64 each; unaligned loads.
-        let (va, vb) = unsafe { (_mm256_loadu_pd(a.as_ptr()), _mm256_loadu_pd(b.as_ptr())) };
-        let e = _mm256_add_pd(_mm256_add_pd(vb, _mm256_xor_pd(va, neg)), g);
-        _mm256_mul_pd(e, e)
-    };
-    let (s0, s1, s2, s3) = (sq(0), sq(1), sq(2), sq(3));
-    let t0 = _mm256_unpacklo_pd(s0, s1);
-    let t1 = _mm256_unpackhi_pd(s0, s1);
-    let t2 = _mm256_unpacklo_pd(s2, s3);
-    let t3 = _mm256_unpackhi_pd(s2, s3);
-    let x = _mm256_permute2f128_pd::<0x20>(t0, t2);
-    let z = _mm256_permute2f128_pd::<0x31>(t0, t2);
-    let y = _mm256_permute2f128_pd::<0x20>(t1, t3);
-    let c = _mm256_permute2f128_pd::<0x31>(t1, t3);
-    (_mm256_add_pd(_mm256_add_pd(x, y), z), c)
+macro_rules! sums4 {
+    ($pos:expr, $i4:expr, $j4:expr, $g:expr) => {{
+        let neg = _mm256_castsi256_pd(_mm256_set_epi64x(0, i64::MIN, i64::MIN, i64::MIN));
+        let sq = |l: usize| {
+            let (a, b) = (&$pos[$i4[l] as usize], &$pos[$j4[l] as usize]);
+            // SAFETY: `a` and `b` are four f64 each; unaligned loads.
+            let (va, vb) = unsafe { (_mm256_loadu_pd(a.as_ptr()), _mm256_loadu_pd(b.as_ptr())) };
+            let e = _mm256_add_pd(_mm256_add_pd(vb, _mm256_xor_pd(va, neg)), $g);
+            _mm256_mul_pd(e, e)
+        };
+        let (s0, s1, s2, s3) = (sq(0), sq(1), sq(2), sq(3));
+        let t0 = _mm256_unpacklo_pd(s0, s1);
+        let t1 = _mm256_unpackhi_pd(s0, s1);
+        let t2 = _mm256_unpacklo_pd(s2, s3);
+        let t3 = _mm256_unpackhi_pd(s2, s3);
+        let x = _mm256_permute2f128_pd::<0x20>(t0, t2);
+        let z = _mm256_permute2f128_pd::<0x31>(t0, t2);
+        let y = _mm256_permute2f128_pd::<0x20>(t1, t3);
+        let c = _mm256_permute2f128_pd::<0x31>(t1, t3);
+        (_mm256_add_pd(_mm256_add_pd(x, y), z), c)
+    }};
 }
 
 /// `touching_of` four pairs at a time in AVX registers, with the same bits (`sums4`): per
@@ -375,8 +368,7 @@ unsafe fn touching_avx(
         .chunks_exact(4)
         .zip(near.i.chunks_exact(4).zip(near.j.chunks_exact(4)));
     for (k4, (i4, j4)) in quads {
-        // SAFETY: the CPU has AVX (as this function needs).
-        let (d2, c) = unsafe { sums4(pos, i4, j4, g) };
+        let (d2, c) = sums4!(pos, i4, j4, g);
         let apart = _mm256_or_pd(
             _mm256_cmp_pd::<_CMP_GE_OQ>(d2, c),
             _mm256_cmp_pd::<_CMP_EQ_OQ>(d2, zero),
@@ -489,8 +481,7 @@ unsafe fn near_avx(
     let quads = i.chunks_exact(4).zip(j.chunks_exact(4));
     let done = i.len() - i.len() % 4;
     for (q, (i4, j4)) in quads.enumerate() {
-        // SAFETY: the CPU has AVX (as this function needs).
-        let (d2, c) = unsafe { sums4(pos, i4, j4, g) };
+        let (d2, c) = sums4!(pos, i4, j4, g);
         let keep = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d2, c)) as usize;
         let perm = PACK[keep];
         let pack = |v: __m128i| _mm_castps_si128(_mm_permutevar_ps(_mm_castsi128_ps(v), perm));
