@@ -1,4 +1,5 @@
-//! The vector pair kernel: the touching pairs of each run of listed pairs are gathered
+//! The vector pair kernel: the touching pairs of each run of near pairs (the listed pairs
+//! that can touch before the near list is made again, `kernels::Near`) are gathered
 //! (without a branch) into a list, then their contact law is evaluated four at a time in
 //! struct-of-arrays lanes.
 //!
