@@ -305,6 +305,25 @@ fn rolling_sphere_decelerates_as_predicted() {
     assert!((a / want - 1.0).abs() < 0.03, "{a} vs {want}");
 }
 
+/// A sphere resting on a plane under gravity tilted by `th` (an incline), with rolling
+/// friction `mu_r` of the model `rolling`.
+fn sphere_on_incline(rolling: Rolling, mu_r: f64, th: f64) -> Simulation {
+    let cm = ContactModel {
+        rolling,
+        jkr: false,
+    };
+    let g = [9.81 * th.sin(), 0.0, -9.81 * th.cos()];
+    let mut s = scene(
+        interaction(0.3, 0.9, mu_r, 0.0),
+        cm,
+        Shape::Sphere { radius: R },
+        vec![plane(None)],
+        g,
+    );
+    s.particles = vec![place([0.0, 0.0, R * (1.0 - 1e-4)], [0.0; 3], [0.0; 3])];
+    Simulation::new(&s, &RunOptions::default()).unwrap()
+}
+
 /// EPSD rolling resistance holds a sphere on a slope while tan θ < μr (the spring torque
 /// limit μr R Fn balances m g sin θ R), and lets it roll when tan θ > μr. Tilted gravity.
 #[test]
@@ -312,20 +331,7 @@ fn epsd_holds_below_and_rolls_above_limit() {
     let mu_r = 0.2;
     for (tan, holds) in [(0.8 * mu_r, true), (1.25 * mu_r, false)] {
         let th = f64::atan(tan);
-        let cm = ContactModel {
-            rolling: Rolling::Epsd,
-            jkr: false,
-        };
-        let g = [9.81 * th.sin(), 0.0, -9.81 * th.cos()];
-        let mut s = scene(
-            interaction(0.3, 0.9, mu_r, 0.0),
-            cm,
-            Shape::Sphere { radius: R },
-            vec![plane(None)],
-            g,
-        );
-        s.particles = vec![place([0.0, 0.0, R * (1.0 - 1e-4)], [0.0; 3], [0.0; 3])];
-        let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+        let mut sim = sphere_on_incline(Rolling::Epsd, mu_r, th);
         let n = (0.05 / sim.time_step()) as u64;
         sim.run_steps(n).unwrap();
         let x1 = sim.bodies()[0].position.x;
@@ -813,20 +819,7 @@ fn constant_torque_on_an_incline_rolls_above_and_holds_below_mu_r() {
     let mu_r = 0.2;
     for (tan, rolls) in [(0.8 * mu_r, false), (1.5 * mu_r, true)] {
         let th = f64::atan(tan);
-        let cm = ContactModel {
-            rolling: Rolling::ConstantTorque,
-            jkr: false,
-        };
-        let g = [9.81 * th.sin(), 0.0, -9.81 * th.cos()];
-        let mut s = scene(
-            interaction(0.3, 0.9, mu_r, 0.0),
-            cm,
-            Shape::Sphere { radius: R },
-            vec![plane(None)],
-            g,
-        );
-        s.particles = vec![place([0.0, 0.0, R * (1.0 - 1e-4)], [0.0; 3], [0.0; 3])];
-        let mut sim = Simulation::new(&s, &RunOptions::default()).unwrap();
+        let mut sim = sphere_on_incline(Rolling::ConstantTorque, mu_r, th);
         let dt = sim.time_step();
         let n = (0.05 / dt) as u64;
         sim.run_steps(n).unwrap();

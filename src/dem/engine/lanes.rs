@@ -143,6 +143,21 @@ fn to_plane(h: &V3, n: &V3) -> V3 {
     [h[0] - hn * n[0], h[1] - hn * n[1], h[2] - hn * n[2]]
 }
 
+/// A rolling torque `v` cut back to length `limit` in the lanes where it is longer (the
+/// scalar laws' `if |v|² > limit²` branch; its square root and division only when some
+/// lane needs them), and which lanes were cut.
+#[inline(always)]
+fn cut_back(v: V3, limit: F4) -> (V3, [bool; W]) {
+    let v2 = dot(&v, &v);
+    let cut = v2.gt(limit * limit);
+    if cut.iter().any(|&b| b) {
+        let s = limit / v2.sqrt();
+        (std::array::from_fn(|d| sel(cut, v[d] * s, v[d])), cut)
+    } else {
+        (v, cut)
+    }
+}
+
 /// The vector kernel over a task's pairs; the same contract and bits as the scalar one.
 pub(super) fn pair_kernel_lanes<S: Sink>(
     kernel: Kernel,
@@ -671,31 +686,14 @@ fn quad<S: Sink>(
             // `contact::constant_torque`, the same operations; lanes without rolling
             // friction keep zeros.
             let on = mu_r.gt(z);
-            let wn = dot(&wrel, &n);
-            let wt = [
-                wrel[0] - wn * n[0],
-                wrel[1] - wn * n[1],
-                wrel[2] - wn * n[2],
-            ];
+            let wt = to_plane(&wrel, &n);
             let m = to_plane(&roll, &n);
             let c = lanes!(|l: usize| ctx.roll_c[ii[l]] + ctx.roll_c[jj[l]]);
             let step = F4::splat(1.0) / (c * dt);
             let (ks, cs) = (F4::splat(HOLD_SPRING) * step, F4::splat(HOLD_DAMPER) * step);
             let m = [m[0] - ks * wt[0], m[1] - ks * wt[1], m[2] - ks * wt[2]];
             let t = [m[0] - cs * wt[0], m[1] - cs * wt[1], m[2] - cs * wt[2]];
-            let t2 = dot(&t, &t);
-            let limit = mu_r * r_eff * f_rep;
-            let cut = t2.gt(limit * limit);
-            let t = if cut.iter().any(|&b| b) {
-                let s = limit / t2.sqrt();
-                [
-                    sel(cut, t[0] * s, t[0]),
-                    sel(cut, t[1] * s, t[1]),
-                    sel(cut, t[2] * s, t[2]),
-                ]
-            } else {
-                t
-            };
+            let (t, cut) = cut_back(t, mu_r * r_eff * f_rep);
             let m: V3 = std::array::from_fn(|d| sel(cut, t[d], m[d]));
             (
                 std::array::from_fn(|d| sel(on, t[d], z)),
@@ -703,12 +701,7 @@ fn quad<S: Sink>(
             )
         }
         Rolling::Epsd => {
-            let wn = dot(&wrel, &n);
-            let wt = [
-                wrel[0] - wn * n[0],
-                wrel[1] - wn * n[1],
-                wrel[2] - wn * n[2],
-            ];
+            let wt = to_plane(&wrel, &n);
             let m = to_plane(&roll, &n);
             let kn = F4::splat(4.0 / 3.0) * e_star * a;
             let kr = F4::splat(2.25) * kn * mu_r * mu_r * r_eff * r_eff;
@@ -717,19 +710,7 @@ fn quad<S: Sink>(
                 m[1] - kr * wt[1] * dt,
                 m[2] - kr * wt[2] * dt,
             ];
-            let lim = mu_r * r_eff * f_rep;
-            let m2 = dot(&m, &m);
-            let cut = m2.gt(lim * lim);
-            let m = if cut.iter().any(|&b| b) {
-                let s = lim / m2.sqrt();
-                [
-                    sel(cut, m[0] * s, m[0]),
-                    sel(cut, m[1] * s, m[1]),
-                    sel(cut, m[2] * s, m[2]),
-                ]
-            } else {
-                m
-            };
+            let (m, _) = cut_back(m, mu_r * r_eff * f_rep);
             (m, m)
         }
     };
