@@ -24,9 +24,9 @@ use std::process::Command;
 const CASES: [(&str, Expect); 9] = [
     (
         "hidden_rolling",
-        Expect::Separate("rolling_resistance", "hopper"),
+        Expect::Separate("rolling_resistance", "double"),
     ),
-    ("hidden_rolling+hopper", Expect::Alone("rolling_resistance")),
+    ("hidden_rolling+double", Expect::Alone("rolling_resistance")),
     ("hidden_cohesion", Expect::Separate("jkr_cohesion", "heap")),
     ("hidden_cohesion+size", Expect::Alone("jkr_cohesion")),
     ("hidden_wall", Expect::Invisible("wall_friction")),
@@ -50,7 +50,10 @@ type Series = (
     &'static [(&'static str, &'static [f64])],
 );
 const SERIES: [Series; 2] = [
-    ("hidden_rolling", "hopper", "hopper", &[]),
+    // the heap at double scale: a Bond number a quarter of the heaps' (cohesion), the
+    // same ratio of rolling torque to weight (rolling resistance) and the same shape
+    // (elongation); on a wide pedestal too, where a lone grain rolls on bare steel
+    ("hidden_rolling", "double", "double", &[]),
     // grains scaled 0.6 (1.8 mm) on the two wider pedestals: a Bond number 2.8 times
     // the heaps' at size 1
     (
@@ -70,7 +73,8 @@ enum Expect {
     /// With the first series only: this effect named alone, or indistinguishable from
     /// others with the measurement that separates them (≥ 2 σ) in this declared test.
     Separate(&'static str, &'static str),
-    /// No model-form error (the user's model is the generator's).
+    /// No model-form error (the user's model is the generator's), from a start that
+    /// fails `compare` (p < 0.01: else the re-fit has nothing to recover).
     Complete,
     /// The effect is in the generator but these measurements do not show it: the
     /// user's model at its mid-range start already passes `compare` (checked by the
@@ -110,7 +114,7 @@ fn folder(case: &str) -> (&str, Option<&'static Series>) {
 /// Extra arguments of a case's diagnosis (the complete model starts from a poor guess).
 fn extra_args(case: &str) -> &'static [&'static str] {
     match case {
-        "hidden_complete" => &["--set", "mu=0.3", "--set", "mu_r=0.02"],
+        "hidden_complete" => &["--set", "mu=0.2", "--set", "mu_r=0"],
         _ => &[],
     }
 }
@@ -429,10 +433,14 @@ fn diagnose_case(case: &str, expect: Expect) -> Row {
         .collect();
     let removing = cands.iter().any(|c| c["removes_misfit"] == true);
     let mfe = form["model_form_error"] == true;
+    let start_p = d["comparison"]["p_value"].as_f64();
     let ok = match expect {
         Expect::Complete | Expect::Invisible(_) if mfe => {
             Err(format!("a model-form error claimed: {}", d["verdict"]))
         }
+        Expect::Complete if start_p.is_none_or(|p| p >= 0.01) => Err(format!(
+            "the start passes compare (p = {start_p:?}): nothing to recover"
+        )),
         Expect::Complete | Expect::Invisible(_) => Ok(()),
         Expect::Outside if !mfe => Err("no model-form error found".into()),
         Expect::Outside if removing => Err(format!("a catalogue effect named: {top}")),
@@ -557,7 +565,7 @@ fn suite() {
         .collect();
     assert!(!rows.is_empty(), "the suite selected no case");
     let mut t = String::from(
-        "# The hidden-effect suite\n\nEach case of examples/hidden_*/: truth.calib generates the measurements in data/ with one\neffect the user's spec (user.calib) lacks. Produced by\n`CALIB_WRITE_TABLE=1 cargo test --release --test hidden_suite -- --ignored suite`\n(`calib diagnose user.calib`; with a model-form error that a candidate removes, the same\nagain with `--apply 1` (every run from the store) and `calib compare` of the applied spec\nat the candidate's fitted point; 2 jobs). Two series: the heap heights on four pedestals\n(data/measurements.csv) and a second one: in hidden_rolling the grains left in a hopper\n0.15 s after its gate drops (data/hopper.csv), in hidden_cohesion the heaps of grains\nscaled 0.6 on the 16 and 19 mm pedestals (data/size.csv). In `CASE` the second series is\ndeclared, not measured (the hopper test; the size 0.6), and the diagnosis must name the\neffect or recommend a measurement in that test that separates the candidates (≥ 2 σ);\n`CASE+hopper`, `CASE+size` is the same study with it measured too, where the diagnosis\nmust name the effect alone. χ²/ν before: the user's spec at its start point, then its free\nparameters re-fitted. Ranking: each candidate's χ²/ν after its refit (none when the\nre-fitted model explains the measurements: nothing is probed). In hidden_wall and\nhidden_elongation the effect is in the generator but the measurements do not show\nit (the user's spec passes `compare` at its start): the right answer there is no claim.\n\n| case | hidden | verdict | ranking (χ²/ν after refit) | recommended measurement | χ²/ν before | χ²/ν after the fix | simulations | wall s | diagnosis right |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "# The hidden-effect suite\n\nEach case of examples/hidden_*/: truth.calib generates the measurements in data/ with one\neffect the user's spec (user.calib) lacks. Produced by\n`CALIB_WRITE_TABLE=1 cargo test --release --test hidden_suite -- --ignored suite`\n(`calib diagnose user.calib`; with a model-form error that a candidate removes, the same\nagain with `--apply 1` (every run from the store) and `calib compare` of the applied spec\nat the candidate's fitted point; 2 jobs). Two series: the heap heights on four pedestals\n(data/measurements.csv) and a second one: in hidden_rolling the heap at double scale\n(6 mm grains, the same 67, on the 38 and 150 mm pedestals: test `double`,\ndata/double.csv), in hidden_cohesion the heaps of grains scaled 0.6 on the 16 and 19 mm\npedestals (data/size.csv). In `CASE` the second series is declared, not measured (the\ntest `double`; the size 0.6), and the diagnosis must name the effect or recommend a\nmeasurement in that test that separates the candidates (≥ 2 σ); `CASE+double`,\n`CASE+size` is the same study with it measured too, where the diagnosis must name the\neffect alone. hidden_complete starts at mu 0.2, mu_r 0, where `compare` must fail. χ²/ν before: the user's spec at its start point, then its free\nparameters re-fitted. Ranking: each candidate's χ²/ν after its refit (none when the\nre-fitted model explains the measurements: nothing is probed). In hidden_wall and\nhidden_elongation the effect is in the generator but the measurements do not show\nit (the user's spec passes `compare` at its start): the right answer there is no claim.\n\n| case | hidden | verdict | ranking (χ²/ν after refit) | recommended measurement | χ²/ν before | χ²/ν after the fix | simulations | wall s | diagnosis right |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &rows {
         t.push_str(&format!(
@@ -617,15 +625,16 @@ fn suite() {
 const ALARM_SEEDS: u64 = 20;
 
 /// The false-alarm rate of `calib compare` at the truth: in each case named in
-/// `CALIB_ALARM_CASES` (default: hidden_rolling, both series, and hidden_complete), the
-/// generator with the user's measurements attached, compared with study seeds 1 … 20.
+/// `CALIB_ALARM_CASES` (default: hidden_rolling+double, both series, and
+/// hidden_complete), the generator with the user's measurements attached, compared with
+/// study seeds 1 … 20.
 /// Prints the count of χ² p < 0.05 and fails when it exceeds 4 of 20 per case (the
 /// nominal 1 in 20 has P(≥ 5 of 20) = 0.016).
 #[test]
 #[ignore]
 fn false_alarms() {
     let cases = std::env::var("CALIB_ALARM_CASES")
-        .unwrap_or_else(|_| "hidden_rolling,hidden_complete".into());
+        .unwrap_or_else(|_| "hidden_rolling+double,hidden_complete".into());
     let mut report = Vec::new();
     for case in cases.split(',') {
         let dir = scratch(case);
