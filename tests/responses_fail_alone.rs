@@ -66,6 +66,24 @@ fn a_response_failing_alone_keeps_the_others() {
 }
 
 #[test]
+fn a_pile_missing_because_the_funnel_jammed_says_so() {
+    // A funnel whose outlet (3 mm) is 1.5 bead diameters: the beads arch above it.
+    let text = heap("settled(max 1 s)", "").replace(
+        "  factory fill",
+        "  body funnel cone(top 16 mm, bottom 3 mm, height 8 mm) { material glass  at (0, 0, 6) mm }\n  factory fill",
+    );
+    let spec = spec(&text);
+    let req = run::request(&spec, "heap", &[], &[], 1, "full").expect("request");
+    let out = builtin::run(&spec, &req, &Default::default(), 1).expect("the run succeeds");
+    assert_eq!(out.ended, Ended::Settled, "{} s", out.simulated_s);
+    let why = &out.failed["angle"];
+    assert!(
+        why.contains("are still in funnel `funnel`, at rest: its outlet jammed"),
+        "{why}"
+    );
+}
+
+#[test]
 fn a_run_that_ends_at_its_maximum_unsettled_is_flagged() {
     // The pour lasts 0.1 s; the run stops at 0.15 s with grains still moving.
     let out = run_heap("settled(max 0.15 s)", "");

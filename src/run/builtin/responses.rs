@@ -70,11 +70,67 @@ pub fn responses<S: Borrow<Snapshot>>(
                 }
             }
             Err(why) => {
+                let why = match (resp, held_in_funnel(test, req, snap)) {
+                    (Response::ReposeAngle { .. } | Response::PileHeight { .. }, Some(held)) => {
+                        format!("{why}; {held}")
+                    }
+                    _ => why,
+                };
                 out.failed.insert(name.clone(), why);
             }
         }
     }
     Ok(out)
+}
+
+/// The mean speed (m/s) below which the bodies held in a funnel count as jammed there.
+const JAMMED_SPEED: f64 = 0.01;
+
+/// Where a pile too small to measure has gone: a funnel (a cone body) still holding at
+/// least a tenth of the mass at the end, said as "N of M bodies (P % of the mass) are
+/// still in funnel `F`, at rest: its outlet jammed (…)" or ", still draining …". None when no funnel holds that much.
+fn held_in_funnel(test: &check::Test, req: &RunRequest, snap: &Snapshot) -> Option<String> {
+    let total: f64 = snap.bodies.iter().map(|b| b.mass).sum();
+    if total.is_nan() || total <= 0.0 {
+        return None;
+    }
+    test.bodies
+        .iter()
+        .filter(|(_, b)| matches!(b.shape, BodyShape::Cone { .. }))
+        .filter_map(|(name, _)| {
+            let (region, _) = body_region(test, name, req).ok()?;
+            let inside: Vec<_> = snap
+                .bodies
+                .iter()
+                .filter(|b| region.contains(&b.position))
+                .collect();
+            let share = inside.iter().map(|b| b.mass).sum::<f64>() / total;
+            let speed = |b: &&crate::dem::snapshot::BodySnap| {
+                let v = b.velocity;
+                (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+            };
+            let mean_speed = inside.iter().map(speed).sum::<f64>() / inside.len().max(1) as f64;
+            let why = if mean_speed < JAMMED_SPEED {
+                "at rest: its outlet jammed (an outlet under about 6 particle diameters \
+                 can arch; widen it, or lower the friction)"
+                    .to_string()
+            } else {
+                format!(
+                    "still draining at {:.3} s (mean speed {mean_speed:.2} m/s): the run \
+                     ended before the funnel emptied (raise its maximum time)",
+                    snap.time
+                )
+            };
+            (share >= 0.1).then(|| {
+                format!(
+                    "{} of {} bodies ({:.0} % of the mass) are still in funnel `{name}`, {why}",
+                    inside.len(),
+                    snap.bodies.len(),
+                    100.0 * share
+                )
+            })
+        })
+        .next()
 }
 
 /// One response: (value, uncertainty) in SI, or why it cannot be measured. `steady` is
