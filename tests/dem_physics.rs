@@ -842,3 +842,50 @@ fn constant_torque_on_an_incline_rolls_above_and_holds_below_mu_r() {
         }
     }
 }
+
+/// The JKR time-step note (`Simulation::jkr_chatter`, the cause of an unstable run): a
+/// sticky soft grain (γ 0.8 J/m², G 1 MPa) with restitution 0.15 at 20 % of the Rayleigh
+/// step has a tangential dashpot taking c_t dt W of its sliding velocity a step, computed
+/// here from the formulas (R* = R/2, m* = m/2, W = 7/m, a₀ = (9π γ R*²/2E*)^⅓,
+/// c_t = damp √(2E* a₀ m*) √(4G*/E*), LIGGGHTS' damp = 2√(5/6) |ln e|/√(ln² e + π²));
+/// the note names the step that brings it to the 0.25 limit. With restitution 0.9 the
+/// dashpot is light and there is no note.
+#[test]
+fn the_jkr_time_step_note_names_a_step_that_keeps_the_dashpot_explicit() {
+    let cm = ContactModel {
+        rolling: Rolling::ConstantTorque,
+        jkr: true,
+    };
+    let sim = |e: f64| {
+        let mut s = scene(
+            interaction(e, 0.5, 0.2, 0.8),
+            cm,
+            Shape::Sphere { radius: R },
+            vec![plane(None)],
+            [0.0, 0.0, -9.81],
+        );
+        s.run.timestep = Timestep::RayleighFraction(0.2);
+        s.particles = vec![place([0.0, 0.0, 5.0 * R], [0.0; 3], [0.0; 3])];
+        Simulation::new(&s, &RunOptions::default()).unwrap()
+    };
+    let (es, gs) = (e_star(), 1.0 / (2.0 * (2.0 - NU) / G_MOD));
+    let m = RHO * 4.0 / 3.0 * PI * R.powi(3);
+    let a0 = (9.0 * PI * 0.8 * (R / 2.0).powi(2) / (2.0 * es)).cbrt();
+    let ln = 0.15f64.ln();
+    let damp = 2.0 * (5.0f64 / 6.0).sqrt() * ln.abs() / (ln * ln + PI * PI).sqrt();
+    let s = sim(0.15);
+    let x =
+        damp * (2.0 * es * a0 * m / 2.0).sqrt() * (4.0 * gs / es).sqrt() * s.time_step() * 7.0 / m;
+    assert!(x > 0.25, "the reference case is past the limit: {x}");
+    let pct = (100.0 * s.time_step() / s.rayleigh_time_step() * 0.25 / x).floor();
+    let note = s.jkr_chatter().expect("a note at restitution 0.15");
+    assert!(
+        note.contains(&format!("takes {x:.2} of the sliding velocity")),
+        "{note}"
+    );
+    assert!(
+        note.contains(&format!("at most {pct:.0} % of the Rayleigh step")),
+        "{note}"
+    );
+    assert!(sim(0.9).jkr_chatter().is_none());
+}

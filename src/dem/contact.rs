@@ -71,6 +71,25 @@ impl PairLaw {
     }
 }
 
+/// The fraction of a JKR pair's sliding velocity its tangential dashpot takes in one
+/// step `dt` at rest (F = 0, contact radius a₀ = (9π γ R*² / 2E*)^⅓, whatever the load):
+/// c_t dt W, c_t = damp √(2E* a₀ m*) √(St/Sn) and W the pair's sliding compliance (a
+/// sphere's 3.5/M, each side). The dashpot is explicit: where this exceeds about
+/// `JKR_SLIP_DAMPING_LIMIT` the grains chatter, gain energy and go unstable
+/// (docs/engine.md, "JKR and the time step"). 0 without cohesion.
+pub fn jkr_slip_damping(law: &PairLaw, r_eff: f64, m_eff: f64, w: f64, dt: f64) -> f64 {
+    if law.gamma <= 0.0 {
+        return 0.0;
+    }
+    let a0 = (9.0 * std::f64::consts::PI * law.gamma * r_eff * r_eff / (2.0 * law.e_star)).cbrt();
+    law.damp * (2.0 * law.e_star * a0 * m_eff).sqrt() * law.t_over_n * dt * w
+}
+
+/// Where [`jkr_slip_damping`] stops being safe: measured on a cup of cohesive grains
+/// (G 1 MPa, 1.25 mm, γ 0.8 J/m², e 0.15 and 0.5): they settle at 0.23 and chatter at
+/// 0.38 and above (docs/engine.md).
+pub const JKR_SLIP_DAMPING_LIMIT: f64 = 0.25;
+
 /// β = ln e / √(ln² e + π²) (≤ 0; 0 for e = 1).
 pub fn beta(e: f64) -> f64 {
     if e >= 1.0 {

@@ -1181,6 +1181,55 @@ impl Simulation {
         }
     }
 
+    /// The JKR pair of materials whose tangential dashpot is the most explicit at rest
+    /// (`contact::jkr_slip_damping`, the smallest sphere and lightest body of each
+    /// material), said as a cause with the time step that would keep it below
+    /// `JKR_SLIP_DAMPING_LIMIT`; None where every pair is below it.
+    pub fn jkr_chatter(&self) -> Option<String> {
+        let nmat = self.p.nmat;
+        // Per material: the smallest sphere radius and the lightest body of its templates.
+        let mut least = vec![(f64::INFINITY, f64::INFINITY); nmat];
+        for (t, mp) in self.props.iter().enumerate() {
+            let m = self.tmpl_mat[t] as usize;
+            let r = mp.spheres.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+            least[m] = (least[m].0.min(r), least[m].1.min(mp.mass));
+        }
+        let mut worst: Option<(f64, usize, usize)> = None;
+        for a in 0..nmat {
+            for b in a..nmat {
+                let ((ra, ma), (rb, mb)) = (least[a], least[b]);
+                if !(ra.is_finite() && rb.is_finite()) {
+                    continue;
+                }
+                let law = &self.laws[a * nmat + b];
+                let x = crate::dem::contact::jkr_slip_damping(
+                    law,
+                    ra * rb / (ra + rb),
+                    ma * mb / (ma + mb),
+                    3.5 / ma + 3.5 / mb,
+                    self.p.dt,
+                );
+                if worst.is_none_or(|w| x > w.0) {
+                    worst = Some((x, a, b));
+                }
+            }
+        }
+        let (x, a, b) = worst?;
+        let limit = crate::dem::contact::JKR_SLIP_DAMPING_LIMIT;
+        (x > limit).then(|| {
+            let name = |m: usize| self.scene.materials.get(m).map_or("?", |x| x.name.as_str());
+            format!(
+                "the JKR contacts of {} ~ {} are stiff at rest and heavily damped: their \
+                 tangential dashpot takes {x:.2} of the sliding velocity a step (above about \
+                 {limit} the explicit step chatters and gains energy); use a time step of \
+                 at most {:.0} % of the Rayleigh step, or a higher restitution",
+                name(a),
+                name(b),
+                (100.0 * self.p.dt / self.rayleigh * limit / x).floor()
+            )
+        })
+    }
+
     fn unstable(&self, bodies: Vec<u64>, what: String) -> SimError {
         let frac = self.p.dt / self.rayleigh;
         let cause = if frac > 0.3 {
@@ -1188,6 +1237,8 @@ impl Simulation {
                 "the time step is {:.0} % of the Rayleigh time step; use ≤ 20 %",
                 frac * 100.0
             )
+        } else if let Some(cause) = self.jkr_chatter() {
+            cause
         } else if self.walls.iter().any(|w| w.motion.is_some()) {
             "a moving wall pushes particles faster than contacts can resolve, or particles were created overlapping".to_string()
         } else {
