@@ -320,7 +320,7 @@ impl<'a> Checker<'a> {
                 &materials,
                 &particles,
                 (&study.fidelity, &fidelities),
-                &parameters,
+                (&parameters, &interactions, contact.as_ref()),
                 &tests,
             );
         }

@@ -61,7 +61,11 @@ impl Checker<'_> {
         materials: &IndexMap<String, Material>,
         particles: &IndexMap<String, ParticleType>,
         (study_fidelity, fidelities): (&str, &IndexMap<String, Fidelity>),
-        parameters: &IndexMap<String, Parameter>,
+        (parameters, interactions, contact): (
+            &IndexMap<String, Parameter>,
+            &[Interaction],
+            Option<&Contact>,
+        ),
         tests: &IndexMap<String, Test>,
     ) {
         let fidelity = fidelities.get(study_fidelity);
@@ -105,6 +109,10 @@ impl Checker<'_> {
                 _ => None,
             });
             self.timestep_estimate(&ctx, &envs, parameters, timestep.unwrap_or(t.name.span));
+            if contact.is_some_and(|c| c.jkr) && matches!(test.backend, Backend::Builtin) {
+                let span = timestep.unwrap_or(t.name.span);
+                self.jkr_estimate(&ctx, &envs, (parameters, interactions), span);
+            }
             // Coarser fidelities: what their parcels break that the study's particles do not.
             for (fname, f) in fidelities {
                 let largest = f
@@ -316,7 +324,199 @@ impl Checker<'_> {
     }
 }
 
+/// The worst JKR pair found by [`Checker::jkr_estimate`]: the dashpot's fraction, the
+/// largest safe share of the Rayleigh step, the materials and where (parameter values).
+struct JkrWorst {
+    x: f64,
+    pct: f64,
+    pair: (String, String),
+    at: String,
+}
+
 impl Checker<'_> {
+    /// W0511: a JKR pair of particle materials whose tangential dashpot, at rest, takes more
+    /// than [`crate::dem::contact::JKR_SLIP_DAMPING_LIMIT`] of the sliding velocity a step
+    /// (`contact::jkr_slip_damping`, the engine's own estimate: each material's smallest
+    /// particle sphere and lightest particle), at the worst ends of the interaction's
+    /// restitution and surface energy and of the other parameters.
+    fn jkr_estimate(
+        &mut self,
+        ctx: &Ctx,
+        envs: &[Env],
+        (parameters, interactions): (&IndexMap<String, Parameter>, &[Interaction]),
+        span: Span,
+    ) {
+        use crate::dem::contact::{jkr_slip_damping, PairLaw, JKR_SLIP_DAMPING_LIMIT};
+        use crate::dem::scene as dem;
+        let end = |v: &Val, high: bool| -> Option<f64> {
+            let param = |n: &str| {
+                parameters
+                    .get(n)
+                    .map(|p| p.fixed.unwrap_or(if high { p.high } else { p.low }))
+            };
+            v.eval(&param, &|_| None)
+        };
+        let mut worst: Option<JkrWorst> = None;
+        for env in envs {
+            for ends in 0..8u8 {
+                let (e_high, g_high, rest_high) = (ends & 1 != 0, ends & 2 != 0, ends & 4 != 0);
+                let at = |v: &Val| {
+                    let param = |n: &str| {
+                        parameters
+                            .get(n)
+                            .map(|p| p.fixed.unwrap_or(if rest_high { p.high } else { p.low }))
+                    };
+                    v.eval(&param, &|c| env.get(c).copied())
+                };
+                // Per material: (smallest sphere radius, lightest particle mass), and the
+                // smallest Rayleigh step, over the feeds.
+                let mut least: IndexMap<&str, (f64, f64)> = IndexMap::new();
+                let mut tr_min = f64::INFINITY;
+                for f in ctx.test.factories.values() {
+                    for feed in &f.feeds {
+                        let Some(ty) = ctx.particles.get(&feed.particle) else {
+                            continue;
+                        };
+                        let Some(m) = ctx.materials.get(&ty.material) else {
+                            continue;
+                        };
+                        let (Some(scale), Some(rho), Some(nu)) =
+                            (at(&feed.scale), at(&m.density), at(&m.poisson))
+                        else {
+                            continue;
+                        };
+                        let Some(g) = (match &m.youngs_modulus {
+                            Some(e) => at(e).map(|e| e / (2.0 * (1.0 + nu))),
+                            None => at(&m.shear_modulus),
+                        }) else {
+                            continue;
+                        };
+                        let smallest = ty.sizes.iter().map(|c| c.scale).fold(1.0, f64::min);
+                        let k = ctx
+                            .fidelity
+                            .map_or(1.0, |f| f.coarse_grain_for(&feed.particle));
+                        let s = smallest * scale * k;
+                        let (r, cubes) = match &ty.shape {
+                            Shape::Sphere { radius } => (*radius, radius.powi(3)),
+                            Shape::Cylinder {
+                                diameter, spheres, ..
+                            } => (
+                                diameter / 2.0,
+                                f64::from(*spheres) * (diameter / 2.0).powi(3),
+                            ),
+                            Shape::Clump { spheres } => (
+                                spheres.iter().map(|c| c.1).fold(f64::INFINITY, f64::min),
+                                spheres.iter().map(|c| c.1.powi(3)).sum(),
+                            ),
+                        };
+                        let (r, mass) = (r * s, rho * 4.0 / 3.0 * PI * cubes * s.powi(3));
+                        tr_min = tr_min.min(PI * r * (rho / g).sqrt() / (0.1631 * nu + 0.8766));
+                        let e = least.entry(ty.material.as_str()).or_insert((r, mass));
+                        *e = (e.0.min(r), e.1.min(mass));
+                    }
+                }
+                let dt = match ctx.test.run.timestep {
+                    Timestep::Rayleigh(f) => f * tr_min,
+                    Timestep::Absolute(dt) => dt,
+                };
+                if !(dt.is_finite() && dt > 0.0) {
+                    continue;
+                }
+                for it in interactions {
+                    let (Some(&(ra, ma)), Some(&(rb, mb))) =
+                        (least.get(it.a.as_str()), least.get(it.b.as_str()))
+                    else {
+                        continue;
+                    };
+                    let dem_material = |name: &str| {
+                        let m = ctx.materials.get(name)?;
+                        let nu = at(&m.poisson)?;
+                        let g = match &m.youngs_modulus {
+                            Some(e) => at(e)? / (2.0 * (1.0 + nu)),
+                            None => at(&m.shear_modulus)?,
+                        };
+                        Some(dem::Material {
+                            name: name.to_string(),
+                            density: at(&m.density)?,
+                            poisson: nu,
+                            shear_modulus: g,
+                        })
+                    };
+                    let (Some(e), Some(gamma), Some(m1), Some(m2)) = (
+                        end(&it.restitution, e_high),
+                        end(&it.surface_energy, g_high),
+                        dem_material(&it.a),
+                        dem_material(&it.b),
+                    ) else {
+                        continue;
+                    };
+                    let law = PairLaw::new(
+                        &m1,
+                        &m2,
+                        &dem::Interaction {
+                            a: 0,
+                            b: 0,
+                            restitution: e,
+                            static_friction: 0.0,
+                            rolling_friction: 0.0,
+                            surface_energy: gamma,
+                        },
+                        true,
+                    );
+                    let x = jkr_slip_damping(
+                        &law,
+                        ra * rb / (ra + rb),
+                        ma * mb / (ma + mb),
+                        3.5 / ma + 3.5 / mb,
+                        dt,
+                    );
+                    if x > JKR_SLIP_DAMPING_LIMIT && worst.as_ref().is_none_or(|w| x > w.x) {
+                        let named = |v: &Val, val: f64, unit: &str| match v {
+                            Val::Param(p) => format!("{p} = {}{unit}", super::trim_number(val)),
+                            _ => String::new(),
+                        };
+                        let at: Vec<String> = [
+                            named(&it.restitution, e, ""),
+                            named(&it.surface_energy, gamma, " J/m²"),
+                        ]
+                        .into_iter()
+                        .filter(|s| !s.is_empty())
+                        .collect();
+                        worst = Some(JkrWorst {
+                            x,
+                            pct: (100.0 * dt / tr_min * JKR_SLIP_DAMPING_LIMIT / x).floor(),
+                            pair: (it.a.clone(), it.b.clone()),
+                            at: if at.is_empty() {
+                                at_conditions(env)
+                            } else {
+                                format!(" at {}{}", at.join(", "), at_conditions(env))
+                            },
+                        });
+                    }
+                }
+            }
+        }
+        let Some(w) = worst else { return };
+        self.err(
+            Diagnostic::new(
+                Code::JkrDashpot,
+                span,
+                format!(
+                    "the JKR contacts of {} ~ {} are stiff at rest and heavily damped{}: \
+                     their tangential dashpot takes {:.2} of the sliding velocity a step, \
+                     above the {JKR_SLIP_DAMPING_LIMIT} an explicit step keeps",
+                    w.pair.0, w.pair.1, w.at, w.x
+                ),
+            )
+            .label("resting grains chatter, gain energy, and runs there may go unstable")
+            .help(format!(
+                "use `timestep {} %` or less (more steps per run), or a higher restitution or \
+                 a lower surface energy for this pair",
+                w.pct.max(1.0)
+            )),
+        );
+    }
+
     /// W0509: an absolute time step above [`SAFE_RAYLEIGH_FRACTION`] of the Rayleigh time
     /// step of the smallest particle fed (the smallest class of a distribution, at the
     /// stiffest and lightest values of its material's parameters), or a Rayleigh fraction

@@ -55,6 +55,7 @@ codes! {
     OutletTooNarrow = "W0508", Warning, "outlet predicted to block or to empty too slowly";
     TimestepAboveRayleigh = "W0509", Warning, "time step above a safe fraction of the Rayleigh time step";
     CoarseGrainTooCoarse = "W0510", Warning, "coarse-graining too coarse for the test";
+    JkrDashpot = "W0511", Warning, "JKR contacts too stiff and damped for the time step";
     PlackettBurman = "E0601", Error, "Plackett-Burman design cannot work";
     BoxBehnken = "E0602", Error, "response-surface design cannot work";
     OptimiseTarget = "E0603", Error, "optimisation target without a measurement";
