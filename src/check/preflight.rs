@@ -372,48 +372,10 @@ impl Checker<'_> {
                 // smallest Rayleigh step, over the feeds.
                 let mut least: IndexMap<&str, (f64, f64)> = IndexMap::new();
                 let mut tr_min = f64::INFINITY;
-                for f in ctx.test.factories.values() {
-                    for feed in &f.feeds {
-                        let Some(ty) = ctx.particles.get(&feed.particle) else {
-                            continue;
-                        };
-                        let Some(m) = ctx.materials.get(&ty.material) else {
-                            continue;
-                        };
-                        let (Some(scale), Some(rho), Some(nu)) =
-                            (at(&feed.scale), at(&m.density), at(&m.poisson))
-                        else {
-                            continue;
-                        };
-                        let Some(g) = (match &m.youngs_modulus {
-                            Some(e) => at(e).map(|e| e / (2.0 * (1.0 + nu))),
-                            None => at(&m.shear_modulus),
-                        }) else {
-                            continue;
-                        };
-                        let smallest = ty.sizes.iter().map(|c| c.scale).fold(1.0, f64::min);
-                        let k = ctx
-                            .fidelity
-                            .map_or(1.0, |f| f.coarse_grain_for(&feed.particle));
-                        let s = smallest * scale * k;
-                        let (r, cubes) = match &ty.shape {
-                            Shape::Sphere { radius } => (*radius, radius.powi(3)),
-                            Shape::Cylinder {
-                                diameter, spheres, ..
-                            } => (
-                                diameter / 2.0,
-                                f64::from(*spheres) * (diameter / 2.0).powi(3),
-                            ),
-                            Shape::Clump { spheres } => (
-                                spheres.iter().map(|c| c.1).fold(f64::INFINITY, f64::min),
-                                spheres.iter().map(|c| c.1.powi(3)).sum(),
-                            ),
-                        };
-                        let (r, mass) = (r * s, rho * 4.0 / 3.0 * PI * cubes * s.powi(3));
-                        tr_min = tr_min.min(PI * r * (rho / g).sqrt() / (0.1631 * nu + 0.8766));
-                        let e = least.entry(ty.material.as_str()).or_insert((r, mass));
-                        *e = (e.0.min(r), e.1.min(mass));
-                    }
+                for f in ctx.smallest_fed(&at) {
+                    tr_min = tr_min.min(f.rayleigh);
+                    let e = least.entry(f.material).or_insert((f.radius, f.mass));
+                    *e = (e.0.min(f.radius), e.1.min(f.mass));
                 }
                 let dt = match ctx.test.run.timestep {
                     Timestep::Rayleigh(f) => f * tr_min,
@@ -430,16 +392,11 @@ impl Checker<'_> {
                     };
                     let dem_material = |name: &str| {
                         let m = ctx.materials.get(name)?;
-                        let nu = at(&m.poisson)?;
-                        let g = match &m.youngs_modulus {
-                            Some(e) => at(e)? / (2.0 * (1.0 + nu)),
-                            None => at(&m.shear_modulus)?,
-                        };
                         Some(dem::Material {
                             name: name.to_string(),
                             density: at(&m.density)?,
-                            poisson: nu,
-                            shear_modulus: g,
+                            poisson: at(&m.poisson)?,
+                            shear_modulus: shear_modulus(m, &at)?,
                         })
                     };
                     let (Some(e), Some(gamma), Some(m1), Some(m2)) = (
@@ -560,40 +517,9 @@ impl Checker<'_> {
                         .map(|p| p.fixed.unwrap_or(if end == 0 { p.low } else { p.high }))
                 };
                 let at = |v: &Val| v.eval(&param, &|c| env.get(c).copied());
-                for f in ctx.test.factories.values() {
-                    for feed in &f.feeds {
-                        let Some(ty) = ctx.particles.get(&feed.particle) else {
-                            continue;
-                        };
-                        let Some(m) = ctx.materials.get(&ty.material) else {
-                            continue;
-                        };
-                        let r = match &ty.shape {
-                            Shape::Sphere { radius } => *radius,
-                            Shape::Cylinder { diameter, .. } => diameter / 2.0,
-                            Shape::Clump { spheres } => {
-                                spheres.iter().map(|s| s.1).fold(f64::INFINITY, f64::min)
-                            }
-                        };
-                        let smallest = ty.sizes.iter().map(|c| c.scale).fold(1.0, f64::min);
-                        let k = ctx
-                            .fidelity
-                            .map_or(1.0, |f| f.coarse_grain_for(&feed.particle));
-                        let (Some(scale), Some(rho), Some(nu)) =
-                            (at(&feed.scale), at(&m.density), at(&m.poisson))
-                        else {
-                            continue;
-                        };
-                        let g = match &m.youngs_modulus {
-                            Some(e) => at(e).map(|e| e / (2.0 * (1.0 + nu))),
-                            None => at(&m.shear_modulus),
-                        };
-                        let Some(g) = g else { continue };
-                        let r = r * smallest * scale * k;
-                        let tr = PI * r * (rho / g).sqrt() / (0.1631 * nu + 0.8766);
-                        if tr.is_finite() && worst.is_none_or(|w| tr < w.0) {
-                            worst = Some((tr, r, &feed.particle));
-                        }
+                for f in ctx.smallest_fed(&at) {
+                    if worst.is_none_or(|w| f.rayleigh < w.0) {
+                        worst = Some((f.rayleigh, f.radius, f.particle));
                     }
                 }
             }
@@ -690,7 +616,82 @@ struct Ctx<'a> {
     test: &'a Test,
 }
 
+/// A feed's smallest particle at some parameter and condition values (`Ctx::smallest_fed`).
+struct Fed<'a> {
+    particle: &'a str,
+    material: &'a str,
+    /// Its smallest sphere's radius and its mass (the smallest size class, scaled and
+    /// coarse-grained; a cylinder's or clump's spheres counted whole), m and kg.
+    radius: f64,
+    mass: f64,
+    /// The Rayleigh time step of that sphere, s.
+    rayleigh: f64,
+}
+
+/// A material's shear modulus, from Young's modulus where the spec gives that.
+fn shear_modulus(m: &Material, at: &dyn Fn(&Val) -> Option<f64>) -> Option<f64> {
+    match &m.youngs_modulus {
+        Some(e) => Some(at(e)? / (2.0 * (1.0 + at(&m.poisson)?))),
+        None => at(&m.shear_modulus),
+    }
+}
+
 impl Ctx<'_> {
+    /// Every feed's smallest particle at these values (feeds whose values are unknown are
+    /// left out).
+    fn smallest_fed(&self, at: &dyn Fn(&Val) -> Option<f64>) -> Vec<Fed<'_>> {
+        let mut out = Vec::new();
+        for f in self.test.factories.values() {
+            for feed in &f.feeds {
+                let Some((ty, m)) = self
+                    .particles
+                    .get_key_value(&feed.particle)
+                    .and_then(|(n, ty)| Some(((n, ty), self.materials.get(&ty.material)?)))
+                else {
+                    continue;
+                };
+                let (Some(scale), Some(rho), Some(nu), Some(g)) = (
+                    at(&feed.scale),
+                    at(&m.density),
+                    at(&m.poisson),
+                    shear_modulus(m, at),
+                ) else {
+                    continue;
+                };
+                let smallest = ty.1.sizes.iter().map(|c| c.scale).fold(1.0, f64::min);
+                let k = self
+                    .fidelity
+                    .map_or(1.0, |f| f.coarse_grain_for(&feed.particle));
+                let s = smallest * scale * k;
+                let (r, cubes) = match &ty.1.shape {
+                    Shape::Sphere { radius } => (*radius, radius.powi(3)),
+                    Shape::Cylinder {
+                        diameter, spheres, ..
+                    } => (
+                        diameter / 2.0,
+                        f64::from(*spheres) * (diameter / 2.0).powi(3),
+                    ),
+                    Shape::Clump { spheres } => (
+                        spheres.iter().map(|c| c.1).fold(f64::INFINITY, f64::min),
+                        spheres.iter().map(|c| c.1.powi(3)).sum(),
+                    ),
+                };
+                let r = r * s;
+                let rayleigh = PI * r * (rho / g).sqrt() / (0.1631 * nu + 0.8766);
+                if rayleigh.is_finite() {
+                    out.push(Fed {
+                        particle: ty.0,
+                        material: &ty.1.material,
+                        radius: r,
+                        mass: rho * 4.0 / 3.0 * PI * cubes * s.powi(3),
+                        rayleigh,
+                    });
+                }
+            }
+        }
+        out
+    }
+
     /// What `factories` pour at these condition values (`None`: a value is a parameter or
     /// unknown, or nothing is poured).
     fn pour<'f>(
