@@ -319,8 +319,8 @@ fn values_arrive_in_si() {
     assert_eq!(spec.fidelities["quick"].coarse_grain_for("stem"), 1.0);
     assert_eq!(
         test.run.timestep,
-        calib::check::Timestep::Rayleigh(0.2),
-        "20 %"
+        calib::check::Timestep::Stable(0.2),
+        "stable(max 20 %)"
     );
     assert_eq!(
         spec.particles["grain"].shape,

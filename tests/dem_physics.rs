@@ -889,3 +889,50 @@ fn the_jkr_time_step_note_names_a_step_that_keeps_the_dashpot_explicit() {
     );
     assert!(sim(0.9).jkr_chatter().is_none());
 }
+
+/// `Timestep::Stable(0.2)`: 20 % of the Rayleigh step where the JKR dashpot allows it
+/// (restitution 0.9: the same step as `RayleighFraction(0.2)`), else the step scaled so
+/// the dashpot takes exactly 0.25 (`jkr_slip_damping` is proportional to the step): within
+/// 1 % of the step the note's two-digit fraction gives; then no note.
+#[test]
+fn a_stable_time_step_is_lowered_only_where_the_jkr_dashpot_needs_it() {
+    let cm = ContactModel {
+        rolling: Rolling::ConstantTorque,
+        jkr: true,
+    };
+    let sim = |e: f64, ts: Timestep| {
+        let mut s = scene(
+            interaction(e, 0.5, 0.2, 0.8),
+            cm,
+            Shape::Sphere { radius: R },
+            vec![plane(None)],
+            [0.0, 0.0, -9.81],
+        );
+        s.run.timestep = ts;
+        s.particles = vec![place([0.0, 0.0, 5.0 * R], [0.0; 3], [0.0; 3])];
+        Simulation::new(&s, &RunOptions::default()).unwrap()
+    };
+    let light = sim(0.9, Timestep::Stable(0.2));
+    assert_eq!(
+        light.time_step(),
+        sim(0.9, Timestep::RayleighFraction(0.2)).time_step()
+    );
+    let sticky = sim(0.15, Timestep::RayleighFraction(0.2));
+    let note = sticky.jkr_chatter().expect("a note at restitution 0.15");
+    let x: f64 = note
+        .split("takes ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .expect("the fraction in the note");
+    let stable = sim(0.15, Timestep::Stable(0.2));
+    let want = sticky.time_step() * 0.25 / x;
+    // The note rounds x to two digits: compare to that precision, then exactly by ratio.
+    assert!(
+        (stable.time_step() / want - 1.0).abs() < 0.01,
+        "{} vs {want}",
+        stable.time_step()
+    );
+    assert!(stable.time_step() < sticky.time_step());
+    assert!(stable.jkr_chatter().is_none(), "{:?}", stable.jkr_chatter());
+}

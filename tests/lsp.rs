@@ -166,11 +166,7 @@ fn at(uri: &str, (line, character): (u64, u64)) -> Value {
 
 #[test]
 fn an_editor_session_over_stdio() {
-    // The study's spec at a time step its stickiest corner allows (at its own 20 % the
-    // checker warns, W0511): no diagnostics at all.
-    let good = std::fs::read_to_string(spec_path())
-        .expect("the spec")
-        .replacen("timestep 20 %", "timestep 4 %", 1);
+    let good = std::fs::read_to_string(spec_path()).expect("the spec");
     // A misspelt material in a particle line.
     let needle = "material tail_stem  shape";
     assert!(good.contains(needle));

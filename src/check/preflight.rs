@@ -380,6 +380,8 @@ impl Checker<'_> {
                 let dt = match ctx.test.run.timestep {
                     Timestep::Rayleigh(f) => f * tr_min,
                     Timestep::Absolute(dt) => dt,
+                    // The engine lowers it where needed.
+                    Timestep::Stable(_) => return,
                 };
                 if !(dt.is_finite() && dt > 0.0) {
                     continue;
@@ -467,9 +469,10 @@ impl Checker<'_> {
             )
             .label("resting grains chatter, gain energy, and runs there may go unstable")
             .help(format!(
-                "use `timestep {} %` or less (more steps per run), or a higher restitution or \
-                 a lower surface energy for this pair",
-                w.pct.max(1.0)
+                "use `timestep stable(max 20 %)` (each run's step lowered where its values \
+                 need it, to {pct} % here), `timestep {pct} %` or less, or a higher \
+                 restitution or a lower surface energy for this pair",
+                pct = w.pct.max(1.0)
             )),
         );
     }
@@ -486,7 +489,7 @@ impl Checker<'_> {
         span: Span,
     ) {
         let dt = match ctx.test.run.timestep {
-            Timestep::Rayleigh(f) if f > SAFE_RAYLEIGH_FRACTION => {
+            Timestep::Rayleigh(f) | Timestep::Stable(f) if f > SAFE_RAYLEIGH_FRACTION => {
                 self.err(
                     Diagnostic::new(
                         Code::TimestepAboveRayleigh,
@@ -503,7 +506,7 @@ impl Checker<'_> {
                 );
                 return;
             }
-            Timestep::Rayleigh(_) => return,
+            Timestep::Rayleigh(_) | Timestep::Stable(_) => return,
             Timestep::Absolute(dt) => dt,
         };
         // The smallest Rayleigh step over the feeds, the conditions and both ends of every

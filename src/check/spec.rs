@@ -519,6 +519,9 @@ pub enum Timestep {
     Rayleigh(f64),
     /// s
     Absolute(f64),
+    /// `stable(max F %)`: the fraction F of the Rayleigh step, lowered per run where a
+    /// JKR pair's tangential dashpot needs it (`dem::Timestep::Stable`, W0511).
+    Stable(f64),
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

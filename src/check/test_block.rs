@@ -968,6 +968,15 @@ impl Checker<'_> {
                 ValueKind::Number { unit: Some(u), .. } if u.text == "%" => self
                     .bounded(&p.value, Dim::NONE, Bounds::FRACTION, "time step")
                     .map(Timestep::Rayleigh),
+                ValueKind::Call(c) if c.name.name == "stable" => {
+                    self.args_only(c, &["max"], "stable");
+                    match self.arg(c, "max", "stable", "20 %") {
+                        Some(max) => self
+                            .bounded(&max.value, Dim::NONE, Bounds::FRACTION, "time step")
+                            .map(Timestep::Stable),
+                        None => None,
+                    }
+                }
                 _ => self
                     .bounded(&p.value, Dim::TIME, Bounds::POSITIVE, "time step")
                     .map(Timestep::Absolute),

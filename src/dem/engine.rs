@@ -1186,43 +1186,20 @@ impl Simulation {
     /// material), said as a cause with the time step that would keep it below
     /// `JKR_SLIP_DAMPING_LIMIT`; None where every pair is below it.
     pub fn jkr_chatter(&self) -> Option<String> {
-        let nmat = self.p.nmat;
-        // Per material: the smallest sphere radius and the lightest body of its templates.
-        let mut least = vec![(f64::INFINITY, f64::INFINITY); nmat];
-        for (t, mp) in self.props.iter().enumerate() {
-            let m = self.tmpl_mat[t] as usize;
-            let r = mp.spheres.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
-            least[m] = (least[m].0.min(r), least[m].1.min(mp.mass));
-        }
-        let mut worst: Option<(f64, usize, usize)> = None;
-        for a in 0..nmat {
-            for b in a..nmat {
-                let ((ra, ma), (rb, mb)) = (least[a], least[b]);
-                if !(ra.is_finite() && rb.is_finite()) {
-                    continue;
-                }
-                let law = &self.laws[a * nmat + b];
-                let x = crate::dem::contact::jkr_slip_damping(
-                    law,
-                    ra * rb / (ra + rb),
-                    ma * mb / (ma + mb),
-                    3.5 / ma + 3.5 / mb,
-                    self.p.dt,
-                );
-                if worst.is_none_or(|w| x > w.0) {
-                    worst = Some((x, a, b));
-                }
-            }
-        }
+        let (laws, props) = (&self.laws, &self.props);
+        let worst =
+            crate::dem::scene::jkr_worst(laws, self.p.nmat, props, &self.tmpl_mat, self.p.dt);
         let (x, a, b) = worst?;
         let limit = crate::dem::contact::JKR_SLIP_DAMPING_LIMIT;
-        (x > limit).then(|| {
+        // `Timestep::Stable` scales the step to the limit itself: only beyond rounding.
+        (x > limit * (1.0 + 1e-9)).then(|| {
             let name = |m: usize| self.scene.materials.get(m).map_or("?", |x| x.name.as_str());
             format!(
                 "the JKR contacts of {} ~ {} are stiff at rest and heavily damped: their \
                  tangential dashpot takes {x:.2} of the sliding velocity a step (above about \
                  {limit} the explicit step chatters and gains energy); use a time step of \
-                 at most {:.0} % of the Rayleigh step, or a higher restitution",
+                 at most {:.0} % of the Rayleigh step (`timestep stable(max 20 %)` lowers \
+                 it only where this is needed), or a higher restitution",
                 name(a),
                 name(b),
                 (100.0 * self.p.dt / self.rayleigh * limit / x).floor()

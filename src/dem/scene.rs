@@ -5,7 +5,7 @@
 //! vectors. Everything is validated by [`crate::dem::Simulation::new`], which returns a
 //! [`SimError`](crate::dem::SimError) for a bad scene instead of panicking.
 
-use super::contact::PairLaw;
+use super::contact::{jkr_slip_damping, PairLaw, JKR_SLIP_DAMPING_LIMIT};
 use super::engine::SimError;
 use super::geometry::{Motion, Surface};
 use super::shape::{clump_props, sphere_props, MassProps};
@@ -244,6 +244,10 @@ pub enum Timestep {
     RayleighFraction(f64),
     /// Seconds.
     Absolute(f64),
+    /// At most this fraction of the Rayleigh time step, lowered where a JKR pair's
+    /// tangential dashpot would take more than `contact::JKR_SLIP_DAMPING_LIMIT` of the
+    /// sliding velocity a step (`jkr_worst`): the step of `stable(max 20 %)`.
+    Stable(f64),
 }
 
 /// Stop when the bed is at rest: specific translational kinetic energy (over total mass,
@@ -397,6 +401,46 @@ pub(crate) struct Checked {
     /// Largest JKR separation at which a contact persists.
     pub gap: f64,
     pub dt: f64,
+}
+
+/// The JKR pair of materials whose tangential dashpot takes the most of the sliding
+/// velocity a step `dt` at rest (`contact::jkr_slip_damping` at each material's smallest
+/// sphere and lightest body): (that fraction, material a, material b); None without
+/// cohesion between particle materials.
+pub(crate) fn jkr_worst(
+    laws: &[PairLaw],
+    nmat: usize,
+    props: &[MassProps],
+    tmpl_mat: &[u16],
+    dt: f64,
+) -> Option<(f64, usize, usize)> {
+    let mut least = vec![(f64::INFINITY, f64::INFINITY); nmat];
+    for (mp, &m) in props.iter().zip(tmpl_mat) {
+        let r = mp.spheres.iter().map(|s| s.1).fold(f64::INFINITY, f64::min);
+        let l = &mut least[m as usize];
+        *l = (l.0.min(r), l.1.min(mp.mass));
+    }
+    let mut worst: Option<(f64, usize, usize)> = None;
+    for a in 0..nmat {
+        for b in a..nmat {
+            let ((ra, ma), (rb, mb)) = (least[a], least[b]);
+            let law = &laws[a * nmat + b];
+            if !(ra.is_finite() && rb.is_finite()) || law.gamma <= 0.0 {
+                continue;
+            }
+            let x = jkr_slip_damping(
+                law,
+                ra * rb / (ra + rb),
+                ma * mb / (ma + mb),
+                3.5 / ma + 3.5 / mb,
+                dt,
+            );
+            if worst.is_none_or(|w| x > w.0) {
+                worst = Some((x, a, b));
+            }
+        }
+    }
+    worst
 }
 
 fn bad(msg: impl Into<String>) -> SimError {
@@ -555,7 +599,7 @@ impl Scene {
         let rc = &scene.run;
         let dt = match rc.timestep {
             Timestep::Absolute(dt) => dt,
-            Timestep::RayleighFraction(f) => {
+            Timestep::RayleighFraction(f) | Timestep::Stable(f) => {
                 if !(f > 0.0 && f <= 1.0) {
                     return Err(bad("time step fraction of Rayleigh must be in (0, 1]"));
                 }
@@ -570,6 +614,13 @@ impl Scene {
         if !finite_pos(dt) {
             return Err(bad("time step must be positive"));
         }
+        // The dashpot's fraction is proportional to the step: scale it to the limit.
+        let dt = match (rc.timestep, jkr_worst(&laws, nmat, &props, &tmpl_mat, dt)) {
+            (Timestep::Stable(_), Some((x, _, _))) if x > JKR_SLIP_DAMPING_LIMIT => {
+                dt * (JKR_SLIP_DAMPING_LIMIT / x)
+            }
+            _ => dt,
+        };
         if !(rc.end_time >= 0.0 && rc.end_time.is_finite()) {
             return Err(bad("end time must be finite and ≥ 0"));
         }

@@ -571,7 +571,8 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
         }
     }
     let dt = match t.run.timestep {
-        Timestep::Rayleigh(f) => f * min_tr,
+        // A stable step is at most its fraction (lower only at sticky points).
+        Timestep::Rayleigh(f) | Timestep::Stable(f) => f * min_tr,
         Timestep::Absolute(s) => s,
     };
     let steps = if dt.is_finite() && dt > 0.0 {

@@ -239,6 +239,7 @@ fn lower(spec: &Spec, req: &RunRequest, meshes: Option<&Meshes>) -> Result<Scene
         timestep: match run.timestep {
             check::Timestep::Rayleigh(f) => dem::Timestep::RayleighFraction(f),
             check::Timestep::Absolute(s) => dem::Timestep::Absolute(s),
+            check::Timestep::Stable(f) => dem::Timestep::Stable(f),
         },
         end_time: r(&run.max_time)?,
         // Settled when the RMS speed stays below `speed`: specific kinetic energy ½ v².
