@@ -843,6 +843,25 @@ fn constant_torque_on_an_incline_rolls_above_and_holds_below_mu_r() {
     }
 }
 
+/// A sticky soft grain (γ 0.8 J/m², μr 0.2, constant torque) above a plate at
+/// restitution `e` and time step `ts`, not yet run.
+fn sticky_grain(e: f64, ts: Timestep) -> Simulation {
+    let cm = ContactModel {
+        rolling: Rolling::ConstantTorque,
+        jkr: true,
+    };
+    let mut s = scene(
+        interaction(e, 0.5, 0.2, 0.8),
+        cm,
+        Shape::Sphere { radius: R },
+        vec![plane(None)],
+        [0.0, 0.0, -9.81],
+    );
+    s.run.timestep = ts;
+    s.particles = vec![place([0.0, 0.0, 5.0 * R], [0.0; 3], [0.0; 3])];
+    Simulation::new(&s, &RunOptions::default()).unwrap()
+}
+
 /// The JKR time-step note (`Simulation::jkr_chatter`, the cause of an unstable run): a
 /// sticky soft grain (γ 0.8 J/m², G 1 MPa) with restitution 0.15 at 20 % of the Rayleigh
 /// step has a tangential dashpot taking c_t dt W of its sliding velocity a step, computed
@@ -852,22 +871,7 @@ fn constant_torque_on_an_incline_rolls_above_and_holds_below_mu_r() {
 /// dashpot is light and there is no note.
 #[test]
 fn the_jkr_time_step_note_names_a_step_that_keeps_the_dashpot_explicit() {
-    let cm = ContactModel {
-        rolling: Rolling::ConstantTorque,
-        jkr: true,
-    };
-    let sim = |e: f64| {
-        let mut s = scene(
-            interaction(e, 0.5, 0.2, 0.8),
-            cm,
-            Shape::Sphere { radius: R },
-            vec![plane(None)],
-            [0.0, 0.0, -9.81],
-        );
-        s.run.timestep = Timestep::RayleighFraction(0.2);
-        s.particles = vec![place([0.0, 0.0, 5.0 * R], [0.0; 3], [0.0; 3])];
-        Simulation::new(&s, &RunOptions::default()).unwrap()
-    };
+    let sim = |e: f64| sticky_grain(e, Timestep::RayleighFraction(0.2));
     let (es, gs) = (e_star(), 1.0 / (2.0 * (2.0 - NU) / G_MOD));
     let m = RHO * 4.0 / 3.0 * PI * R.powi(3);
     let a0 = (9.0 * PI * 0.8 * (R / 2.0).powi(2) / (2.0 * es)).cbrt();
@@ -896,22 +900,7 @@ fn the_jkr_time_step_note_names_a_step_that_keeps_the_dashpot_explicit() {
 /// 1 % of the step the note's two-digit fraction gives; then no note.
 #[test]
 fn a_stable_time_step_is_lowered_only_where_the_jkr_dashpot_needs_it() {
-    let cm = ContactModel {
-        rolling: Rolling::ConstantTorque,
-        jkr: true,
-    };
-    let sim = |e: f64, ts: Timestep| {
-        let mut s = scene(
-            interaction(e, 0.5, 0.2, 0.8),
-            cm,
-            Shape::Sphere { radius: R },
-            vec![plane(None)],
-            [0.0, 0.0, -9.81],
-        );
-        s.run.timestep = ts;
-        s.particles = vec![place([0.0, 0.0, 5.0 * R], [0.0; 3], [0.0; 3])];
-        Simulation::new(&s, &RunOptions::default()).unwrap()
-    };
+    let sim = sticky_grain;
     let light = sim(0.9, Timestep::Stable(0.2));
     assert_eq!(
         light.time_step(),
