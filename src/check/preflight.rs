@@ -422,13 +422,7 @@ impl Checker<'_> {
                         },
                         true,
                     );
-                    let x = jkr_slip_damping(
-                        &law,
-                        ra * rb / (ra + rb),
-                        ma * mb / (ma + mb),
-                        3.5 / ma + 3.5 / mb,
-                        dt,
-                    );
+                    let x = jkr_slip_damping(&law, (ra, ma), (rb, mb), dt);
                     if x > JKR_SLIP_DAMPING_LIMIT && worst.as_ref().is_none_or(|w| x > w.x) {
                         let named = |v: &Val, val: f64, unit: &str| match v {
                             Val::Param(p) => format!("{p} = {}{unit}", super::trim_number(val)),

@@ -74,13 +74,19 @@ impl PairLaw {
 /// The fraction of a JKR pair's sliding velocity its tangential dashpot takes in one
 /// step `dt` at rest (F = 0, contact radius a₀ = (9π γ R*² / 2E*)^⅓, whatever the load):
 /// c_t dt W, c_t = damp √(2E* a₀ m*) √(St/Sn) and W the pair's sliding compliance (a
-/// sphere's 3.5/M, each side). The dashpot is explicit: where this exceeds about
-/// `JKR_SLIP_DAMPING_LIMIT` the grains chatter, gain energy and go unstable
-/// (docs/engine.md, "JKR and the time step"). 0 without cohesion.
-pub fn jkr_slip_damping(law: &PairLaw, r_eff: f64, m_eff: f64, w: f64, dt: f64) -> f64 {
+/// sphere's 3.5/M, each side), for two spheres of (radius, mass) `a` and `b`. The dashpot
+/// is explicit: where this exceeds about `JKR_SLIP_DAMPING_LIMIT` the grains chatter,
+/// gain energy and go unstable (docs/engine.md, "JKR and the time step"). 0 without
+/// cohesion.
+pub fn jkr_slip_damping(law: &PairLaw, (ra, ma): (f64, f64), (rb, mb): (f64, f64), dt: f64) -> f64 {
     if law.gamma <= 0.0 {
         return 0.0;
     }
+    let (r_eff, m_eff, w) = (
+        ra * rb / (ra + rb),
+        ma * mb / (ma + mb),
+        3.5 / ma + 3.5 / mb,
+    );
     let a0 = (9.0 * std::f64::consts::PI * law.gamma * r_eff * r_eff / (2.0 * law.e_star)).cbrt();
     law.damp * (2.0 * law.e_star * a0 * m_eff).sqrt() * law.t_over_n * dt * w
 }

@@ -428,13 +428,7 @@ pub(crate) fn jkr_worst(
             if !(ra.is_finite() && rb.is_finite()) || law.gamma <= 0.0 {
                 continue;
             }
-            let x = jkr_slip_damping(
-                law,
-                ra * rb / (ra + rb),
-                ma * mb / (ma + mb),
-                3.5 / ma + 3.5 / mb,
-                dt,
-            );
+            let x = jkr_slip_damping(law, (ra, ma), (rb, mb), dt);
             if worst.is_none_or(|w| x > w.0) {
                 worst = Some((x, a, b));
             }
