@@ -8,13 +8,15 @@
 //! the JKR pairs go through the scalar law in every kernel). Exact equality: there is no
 //! tolerance.
 use calib::cli::bench::{pour_scene, rods_scene};
-use calib::dem::geometry::{Mesh, Motion, Vec3};
 use calib::dem::{
-    CellIndex, FactoryItem, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation,
-    Template, WallSpec,
+    CellIndex, Kernel, PlacedParticle, Rolling, RunOptions, Scene, Shape, Simulation, Template,
+    WallSpec,
 };
 use nalgebra::UnitQuaternion;
 use std::sync::Arc;
+
+mod common;
+use common::{bumpy_floor, mixed_feed_in_moving_tube};
 
 /// Bits of every sphere centre, body velocity and spin, and the kinetic energy, after
 /// `steps`; and the pair counts.
@@ -57,26 +59,6 @@ fn state_with(
     }
     bits.push(sim.kinetic_energy().to_bits());
     (bits, sim.pair_counts())
-}
-
-/// A 60 × 60 grid of triangle pairs over ±30 mm, heights −0.4 … 0.4 mm.
-pub fn bumpy_floor() -> Mesh {
-    let n = 60;
-    let (lo, hi) = (-0.03, 0.03);
-    let z = |i: usize, j: usize| 2e-4 * (((i * 7 + j * 13) % 5) as f64 - 2.0);
-    let p = |i: usize, j: usize| {
-        let x = lo + (hi - lo) * i as f64 / n as f64;
-        let y = lo + (hi - lo) * j as f64 / n as f64;
-        Vec3::new(x, y, z(i, j))
-    };
-    let mut t = Vec::new();
-    for i in 0..n {
-        for j in 0..n {
-            t.push([p(i, j), p(i + 1, j), p(i + 1, j + 1)]);
-            t.push([p(i, j), p(i + 1, j + 1), p(i, j + 1)]);
-        }
-    }
-    Mesh::from_triangles(t).unwrap()
 }
 
 /// The scalar kernel on one thread is the reference; the vector kernels on one and two
@@ -129,27 +111,7 @@ fn rods_on_mesh_with_jkr_are_thread_independent() {
 
 #[test]
 fn mixed_feed_in_moving_tube_is_thread_independent() {
-    let mut s = rods_scene(1000, 3.0, 1.0);
-    s.templates.push(Template {
-        name: "s".into(),
-        material: 0,
-        shape: Shape::Sphere { radius: 6e-4 },
-    });
-    s.factories[0].items.push(FactoryItem {
-        template: 1,
-        mass: 1e-4,
-        rate: Some(0.01),
-        classes: Vec::new(),
-    });
-    s.factories[0].items[0].rate = Some(0.05);
-    s.walls[1].motion = Some(Motion {
-        velocity: Vec3::new(0.0, 0.0, 0.01),
-        angular_velocity: Vec3::new(0.0, 0.0, 3.0),
-        pivot: Vec3::zeros(),
-        start: 0.01,
-        end: 1.0,
-    });
-    s.run.block_spheres = 200;
+    let s = mixed_feed_in_moving_tube(1000);
     same_on_1_and_2_threads("mixed feed, moving tube", &s, 6000);
 }
 

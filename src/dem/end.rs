@@ -4,6 +4,7 @@
 //! [`super::engine::Simulation::run_until`]; pure computation, no I/O.
 
 use super::engine::Simulation;
+use super::pack::{Bad, Pack, Reader};
 use super::response::Region;
 use super::snapshot::Snapshot;
 use std::collections::VecDeque;
@@ -95,6 +96,37 @@ impl<'a> End<'a> {
             removed: 0,
             removed_mass: 0.0,
         }
+    }
+
+    /// What the criteria have seen so far, as bytes (for a checkpoint of the run).
+    pub fn checkpoint(&self) -> Vec<u8> {
+        let mut w = Vec::new();
+        (self.since, &self.history, self.next_measure).put(&mut w);
+        (self.ended.map(|e| e as u8), self.removed, self.removed_mass).put(&mut w);
+        w
+    }
+
+    /// Continues from [`End::checkpoint`]'s bytes.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<(), Bad> {
+        let mut r = Reader::new(bytes);
+        (self.since, self.history, self.next_measure) = Pack::get(&mut r)?;
+        let ended: Option<u8>;
+        (ended, self.removed, self.removed_mass) = Pack::get(&mut r)?;
+        self.ended = match ended {
+            None => None,
+            Some(e) => Some(
+                [
+                    Ended::EndTime,
+                    Ended::Settled,
+                    Ended::Converged,
+                    Ended::Unsettled,
+                ]
+                .into_iter()
+                .find(|x| *x as u8 == e)
+                .ok_or_else(|| Bad(format!("{e} is not an end")))?,
+            ),
+        };
+        r.finish()
     }
 
     /// Whether there is anything to check (else the engine's own end suffices).

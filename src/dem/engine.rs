@@ -13,6 +13,7 @@
 //! for any thread count (the 1-thread path runs the same chunk kernels in a plain loop).
 
 mod body_lanes;
+mod checkpoint;
 mod insert;
 mod kernels;
 mod lanes;
@@ -52,6 +53,8 @@ pub enum SimError {
     },
     #[error("could not create the worker pool: {0}")]
     Threads(String),
+    #[error("cannot continue from the checkpoint: {0}")]
+    Checkpoint(String),
 }
 
 /// Counters of a run.
@@ -107,7 +110,7 @@ pub fn simulate_until(
     end: &mut (dyn FnMut(&mut Simulation) -> bool + Send),
 ) -> Result<SimResult, SimError> {
     let mut sim = Simulation::new(scene, opts)?;
-    sim.clock = Some(clock.clone());
+    sim.watch(clock);
     sim.run_until(end)
 }
 
@@ -407,6 +410,14 @@ pub struct Simulation {
     cells: CellIndex,
     pool: Arc<rayon::ThreadPool>,
     snapshot_every: Option<f64>,
+    /// The snapshots [`Simulation::run_until`] has kept so far, and when the next is due.
+    snaps: Vec<Snapshot>,
+    next_snap: Option<f64>,
+    /// Made from a checkpoint and not yet run on: `run_until` goes on with the
+    /// checkpoint's snapshots instead of starting its own.
+    resumed: bool,
+    /// The scene's fingerprint, for checkpoints (made at the first).
+    fingerprint: std::sync::OnceLock<[u8; 32]>,
     clock: Option<Clock>,
 }
 
@@ -476,6 +487,10 @@ impl Simulation {
             cells: CellIndex::Auto,
             pool: Arc::new(pool),
             snapshot_every: opts.snapshot_every,
+            snaps: Vec::new(),
+            next_snap: None,
+            resumed: false,
+            fingerprint: std::sync::OnceLock::new(),
             clock: None,
         };
         for pp in &scene.particles {
@@ -536,6 +551,13 @@ impl Simulation {
         self.next_id += 1;
         self.created_mass += mp.mass;
         self.need_rebuild = true;
+    }
+
+    /// Publish the simulated time on `clock` from now on (progress bars; the results are
+    /// the same without it).
+    pub fn watch(&mut self, clock: &Clock) {
+        clock.set(self.time);
+        self.clock = Some(clock.clone());
     }
 
     // ----------------------------------------------------------------- accessors
@@ -793,19 +815,22 @@ impl Simulation {
         let end = self.scene.run.end_time;
         let settle = self.scene.run.settle;
         let check = ((1e-3 / self.p.dt).round() as u64).max(1);
-        let mut snapshots = Vec::new();
-        let mut next_snap = self
-            .snapshot_every
-            .filter(|s| *s > 0.0)
-            .map(|s| self.time + s);
+        if !std::mem::take(&mut self.resumed) {
+            self.snaps.clear();
+            self.next_snap = self
+                .snapshot_every
+                .filter(|s| *s > 0.0)
+                .map(|s| self.time + s);
+        }
         let pool = Arc::clone(&self.pool);
         let r = install_awake(&pool, self.threads, || {
             while self.time + 0.5 * self.p.dt < end {
                 self.step_inner()?;
-                if let (Some(t), Some(every)) = (next_snap, self.snapshot_every) {
+                if let (Some(t), Some(every)) = (self.next_snap, self.snapshot_every) {
                     if self.time + 0.5 * self.p.dt >= t {
-                        snapshots.push(self.snapshot());
-                        next_snap = Some(t + every);
+                        let snap = self.snapshot();
+                        self.snaps.push(snap);
+                        self.next_snap = Some(t + every);
                     }
                 }
                 if self.steps % check == 0 {
@@ -827,7 +852,7 @@ impl Simulation {
         r?;
         Ok(SimResult {
             snapshot: self.snapshot(),
-            snapshots,
+            snapshots: std::mem::take(&mut self.snaps),
             stats: self.stats(),
         })
     }

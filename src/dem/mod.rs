@@ -7,6 +7,7 @@ pub mod contact;
 pub mod end;
 pub mod engine;
 pub mod geometry;
+pub mod pack;
 pub mod response;
 pub mod rng;
 pub mod scene;
