@@ -139,7 +139,7 @@ impl Executor for Counting {
             .lock()
             .expect("lock")
             .extend(jobs.iter().map(|j| j.hash.clone()));
-        LocalPool { workers: 2 }.run(batch, jobs)
+        LocalPool::new(2).run(batch, jobs)
     }
 }
 

@@ -56,7 +56,7 @@ fn generate_measurements() {
         &spec,
         &store,
         &Default::default(),
-        &LocalPool { workers: 2 },
+        &LocalPool::new(2),
         "truth",
         &jobs,
         &|_| {},

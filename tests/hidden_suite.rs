@@ -221,7 +221,7 @@ fn generate_case(case: &str, all: bool) {
             &spec,
             &store,
             &Default::default(),
-            &LocalPool { workers: 2 },
+            &LocalPool::new(2),
             "truth",
             &jobs,
             &|_| {},

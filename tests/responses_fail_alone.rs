@@ -123,7 +123,7 @@ struct FirstAttemptsLoseY {
 
 impl Executor for FirstAttemptsLoseY {
     fn run(&self, batch: &Batch, jobs: &[Job]) -> Result<Vec<RunRecord>, String> {
-        let mut records = LocalPool { workers: 1 }.run(batch, jobs)?;
+        let mut records = LocalPool::new(1).run(batch, jobs)?;
         for r in &mut records {
             if self.retry_seeds.contains(&r.request.seed) {
                 continue;

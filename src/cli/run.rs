@@ -40,6 +40,11 @@ pub struct Args {
     /// SLURM: at most this many runs of a stage at once (default: no limit)
     #[arg(long)]
     pub max_parallel: Option<usize>,
+    /// Save each built-in run in progress into the store every this many minutes of wall
+    /// time, so that a campaign stopped mid-run continues it on the next call with the
+    /// same results (0: never; SLURM tasks save every 10 minutes)
+    #[arg(long, value_name = "MINUTES", default_value_t = 10.0)]
+    pub checkpoint_every: f64,
     #[command(flatten)]
     pub engine: super::BackendArgs,
 }
@@ -118,7 +123,8 @@ fn interrupt_notice() {
         // held until the exit: no run is stored after the count is read
         let _keeping = crate::run::execute::hold_keeping();
         eprintln!(
-            "\ninterrupted: {} runs kept in the store; run again to go on from there",
+            "\ninterrupted: {} runs kept in the store; run again to go on from there (a run in \
+             flight from its last checkpoint, if it had one)",
             KEPT.load(Ordering::SeqCst)
         );
         std::process::exit(130);
@@ -208,6 +214,13 @@ pub fn run(args: &Args) -> ExitCode {
         || args.time.is_some()
         || args.max_parallel.is_some()
         || args.cpus_per_task != 1;
+    if !(args.checkpoint_every.is_finite() && (0.0..=1e6).contains(&args.checkpoint_every)) {
+        eprintln!(
+            "error: --checkpoint-every takes minutes, 0 or more (0: never), not {}",
+            args.checkpoint_every
+        );
+        return ExitCode::from(2);
+    }
     if args.executor == ExecutorKind::Local && slurm_only {
         eprintln!(
             "error: --partition, --time, --cpus-per-task and --max-parallel need --executor slurm"
@@ -215,7 +228,11 @@ pub fn run(args: &Args) -> ExitCode {
         return ExitCode::from(2);
     }
     let executor: Box<dyn Executor> = match args.executor {
-        ExecutorKind::Local => Box::new(LocalPool { workers: jobs }),
+        ExecutorKind::Local => Box::new(LocalPool {
+            workers: jobs,
+            checkpoint_every: (args.checkpoint_every > 0.0)
+                .then(|| std::time::Duration::from_secs_f64(60.0 * args.checkpoint_every)),
+        }),
         ExecutorKind::Slurm => match slurm(args, &store.root) {
             Ok(s) => Box::new(s),
             Err(e) => {

@@ -218,9 +218,7 @@ fn run_jobs(
         spec,
         sim.store,
         sim.meshes,
-        &LocalPool {
-            workers: sim.workers,
-        },
+        &LocalPool::new(sim.workers),
         label,
         jobs,
         sim.progress,

@@ -37,6 +37,56 @@ pub struct RunOutput {
     /// Bodies a sink removed.
     pub removed: usize,
     pub final_snapshot: Snapshot,
+    /// The simulated times (s) at which the run was continued from a checkpoint, in order
+    /// (empty for a run made in one go).
+    pub resumed: Vec<f64>,
+    /// Wall time (s) spent on the run before its last continuation.
+    pub earlier_wall_s: f64,
+}
+
+/// Saving a run as it goes, so that one interrupted (a session or a job's time limit
+/// ending, a machine going down) continues where its last checkpoint left it, with the
+/// results of the uninterrupted run, bit for bit.
+pub struct Checkpoints<'a> {
+    /// The last checkpoint saved of this very run, to continue from.
+    pub resume: Option<Vec<u8>>,
+    /// Wall time between two checkpoints.
+    pub every: std::time::Duration,
+    /// Keeps a checkpoint, in place of the last (whole or not at all).
+    pub save: &'a (dyn Fn(&[u8]) -> Result<(), String> + Sync),
+    /// Says what became of a checkpoint that could not be used or kept (the run goes on
+    /// without it).
+    pub note: &'a (dyn Fn(String) + Sync),
+}
+
+/// The first bytes of a run's checkpoint and its layout's version.
+const CHECKPOINT_MAGIC: &[u8; 12] = b"calib-run\0\0\x01";
+
+/// A run's checkpoint: its wall time so far, its earlier continuations, the end
+/// criteria's state and the engine's.
+fn checkpoint(wall_s: f64, resumed: &[f64], end: &dem::end::End, sim: &dem::Simulation) -> Vec<u8> {
+    use crate::dem::pack::Pack;
+    let mut w = CHECKPOINT_MAGIC.to_vec();
+    (wall_s, resumed.to_vec(), sim.time(), end.checkpoint()).put(&mut w);
+    w.extend_from_slice(&sim.checkpoint());
+    w
+}
+
+/// [`checkpoint`]'s parts: the wall time so far, the continuations with this one, the end
+/// criteria's bytes, the engine's bytes.
+type Unpacked<'a> = (f64, Vec<f64>, Vec<u8>, &'a [u8]);
+
+/// [`checkpoint`]'s bytes taken apart.
+fn unpack_checkpoint(bytes: &[u8]) -> Result<Unpacked<'_>, String> {
+    use crate::dem::pack::{Pack, Reader};
+    let rest = bytes
+        .strip_prefix(CHECKPOINT_MAGIC.as_slice())
+        .ok_or("not a checkpoint of this calib's layout")?;
+    let mut r = Reader::new(rest);
+    let (wall, mut resumed, time, end): (f64, Vec<f64>, f64, Vec<u8>) =
+        Pack::get(&mut r).map_err(|e| e.0)?;
+    resumed.push(time);
+    Ok((wall, resumed, end, &rest[r.position()..]))
 }
 
 impl From<RequestError> for RunError {
@@ -77,7 +127,20 @@ pub fn run_watched(
     threads: usize,
     clock: &dem::Clock,
 ) -> Result<RunOutput, RunError> {
-    run_sampled(spec, req, meshes, threads, clock, None).map(|(out, _)| out)
+    run_sampled(spec, req, meshes, threads, clock, None, None).map(|(out, _)| out)
+}
+
+/// [`run_watched`], saving checkpoints as it goes and continuing from `ckpt.resume` when
+/// it holds one of this run (one that cannot be used is noted, and the run starts over).
+pub fn run_resumable(
+    spec: &Spec,
+    req: &RunRequest,
+    meshes: &Meshes,
+    threads: usize,
+    clock: &dem::Clock,
+    ckpt: &Checkpoints,
+) -> Result<RunOutput, RunError> {
+    run_sampled(spec, req, meshes, threads, clock, None, Some(ckpt)).map(|(out, _)| out)
 }
 
 /// At most this many frames in a [`run_frames`] request: the engine holds them in memory
@@ -104,7 +167,7 @@ pub fn run_frames(
             "the frame interval must be a positive time, not {every} s"
         )));
     }
-    run_sampled(spec, req, meshes, threads, clock, Some(every))
+    run_sampled(spec, req, meshes, threads, clock, Some(every), None)
 }
 
 /// How to sample a run for frames every `every` s when the responses need a snapshot every
@@ -126,6 +189,7 @@ fn run_sampled(
     threads: usize,
     clock: &dem::Clock,
     frames_every: Option<f64>,
+    ckpt: Option<&Checkpoints>,
 ) -> Result<(RunOutput, Vec<Snapshot>), RunError> {
     let scene = scene(spec, req, meshes)?;
     let need = snapshot_every(&spec.tests[&req.test]);
@@ -159,7 +223,54 @@ fn run_sampled(
         // The settling of the scene (every particle) gives way to the test's own criteria.
         scene.run.settle = None;
     }
-    let result = dem::simulate_until(&scene, &opts, clock, &mut |sim| end.check(sim))?;
+    let started = std::time::Instant::now();
+    // A checkpoint to continue from, whole: the end criteria's state and the engine's.
+    let mut earlier_wall_s = 0.0;
+    let mut resumed = Vec::new();
+    let mut restored = None;
+    if let Some(bytes) = ckpt.and_then(|c| c.resume.as_deref()) {
+        let whole = unpack_checkpoint(bytes).and_then(|(w, r, e, engine)| {
+            end.restore(&e).map_err(|e| e.0)?;
+            let sim = dem::Simulation::from_checkpoint(&scene, &opts, engine)
+                .map_err(|e| e.to_string())?;
+            Ok((w, r, sim))
+        });
+        match (whole, ckpt) {
+            (Ok((w, r, sim)), Some(c)) => {
+                (c.note)(format!(
+                    "continues from its checkpoint at {:.3} s simulated ({w:.0} s of wall time \
+                     before)",
+                    sim.time()
+                ));
+                (earlier_wall_s, resumed, restored) = (w, r, Some(sim));
+            }
+            (Err(why), Some(c)) => {
+                (c.note)(format!(
+                    "its checkpoint cannot be used ({why}): starting over"
+                ));
+                end = lower::end_criteria(test, req)?;
+            }
+            (_, None) => {}
+        }
+    }
+    let mut sim = match restored {
+        Some(sim) => sim,
+        None => dem::Simulation::new(&scene, &opts)?,
+    };
+    sim.watch(clock);
+    let mut last_saved = std::time::Instant::now();
+    let mut check = |sim: &mut dem::Simulation| {
+        let stop = end.check(sim);
+        if let Some(c) = ckpt.filter(|c| !stop && last_saved.elapsed() >= c.every) {
+            let wall = earlier_wall_s + started.elapsed().as_secs_f64();
+            if let Err(why) = (c.save)(&checkpoint(wall, &resumed, &end, sim)) {
+                (c.note)(format!("its checkpoint could not be kept: {why}"));
+            }
+            last_saved = std::time::Instant::now();
+        }
+        stop
+    };
+    let result = sim.run_until(&mut check)?;
     let ended = match (end.is_active(), scene.run.settle, result.stats.settled) {
         (true, ..) => end.ended(),
         (false, Some(_), true) => Ended::Settled,
@@ -195,6 +306,8 @@ fn run_sampled(
             in_flight: measured.in_flight,
             removed: end.removed,
             final_snapshot: result.snapshot,
+            resumed,
+            earlier_wall_s,
         },
         frames,
     ))

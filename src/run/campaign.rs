@@ -322,7 +322,7 @@ pub fn run(
     meshes: &Meshes,
     progress: &(dyn Fn(Event) + Sync),
 ) -> Result<Campaign, String> {
-    let pool = LocalPool { workers: opts.jobs };
+    let pool = LocalPool::new(opts.jobs);
     run_on(spec, opts, store, meshes, &pool, progress)
 }
 

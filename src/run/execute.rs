@@ -12,7 +12,7 @@ use crate::check::{Backend, Spec};
 use crate::dem::Clock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Held while a computed run is written to the store and reported as finished.
 static KEEPING: Mutex<()> = Mutex::new(());
@@ -183,9 +183,35 @@ pub trait Executor: Sync {
     fn run(&self, batch: &Batch, jobs: &[Job]) -> Result<Vec<RunRecord>, String>;
 }
 
-/// Runs on this machine: `workers` simulations at once, one thread each.
+/// Runs on this machine: `workers` simulations at once, one thread each, each saving a
+/// checkpoint into the store every `checkpoint_every` of wall time (none: never), from
+/// which the next campaign continues it.
 pub struct LocalPool {
     pub workers: usize,
+    pub checkpoint_every: Option<Duration>,
+}
+
+/// How often a built-in run is checkpointed unless told otherwise: runs shorter than this
+/// are never checkpointed at all.
+pub const CHECKPOINT_EVERY: Duration = Duration::from_secs(600);
+
+impl LocalPool {
+    /// `workers` at once, checkpointing every [`CHECKPOINT_EVERY`].
+    pub fn new(workers: usize) -> LocalPool {
+        LocalPool {
+            workers,
+            checkpoint_every: Some(CHECKPOINT_EVERY),
+        }
+    }
+}
+
+/// Where and how often a run in progress is checkpointed, and where to say what became
+/// of a checkpoint that could not be used or kept.
+#[derive(Clone, Copy)]
+pub struct Keep<'a> {
+    pub store: &'a dyn Store,
+    pub every: Duration,
+    pub note: &'a (dyn Fn(String) + Sync),
 }
 
 impl Executor for LocalPool {
@@ -205,7 +231,14 @@ impl Executor for LocalPool {
                             let Some(job) = jobs.get(i) else { break };
                             let clock = Clock::default();
                             batch.started(job, Some(clock.clone()));
-                            let rec = execute(batch.spec, job, batch.meshes, 1, &clock);
+                            let note =
+                                |m: String| batch.note(format!("run {}: {m}", &job.hash[..12]));
+                            let keep = self.checkpoint_every.map(|every| Keep {
+                                store: batch.store,
+                                every,
+                                note: &note,
+                            });
+                            let rec = execute(batch.spec, job, batch.meshes, 1, &clock, keep);
                             let stored = {
                                 let _keeping = hold_keeping();
                                 let stored = batch.store.put(&rec).map(|_| rec);
@@ -375,28 +408,45 @@ pub fn execute(
     meshes: &Meshes,
     threads: usize,
     clock: &Clock,
+    keep: Option<Keep>,
 ) -> RunRecord {
     let start = Instant::now();
+    let (mut resumed, mut earlier_wall_s) = (Vec::new(), 0.0);
     let test = &spec.tests[&job.req.test];
     let names: Vec<String> = test.responses.keys().cloned().collect();
-    let simulated = |r: Result<builtin::RunOutput, builtin::RunError>| match r {
-        Ok(o) => Outcome::Ok {
-            responses: o.responses.into_iter().collect(),
-            particles: o.particles,
-            steps: o.steps,
-            simulated_s: o.simulated_s,
-            uncertainties: o.uncertainties.into_iter().collect(),
-            failed: o.failed.into_iter().collect(),
-            ended: Some(o.ended),
-            in_flight: o.in_flight,
-            removed: o.removed,
-        },
+    let mut simulated = |r: Result<builtin::RunOutput, builtin::RunError>| match r {
+        Ok(o) => {
+            (resumed, earlier_wall_s) = (o.resumed, o.earlier_wall_s);
+            Outcome::Ok {
+                responses: o.responses.into_iter().collect(),
+                particles: o.particles,
+                steps: o.steps,
+                simulated_s: o.simulated_s,
+                uncertainties: o.uncertainties.into_iter().collect(),
+                failed: o.failed.into_iter().collect(),
+                ended: Some(o.ended),
+                in_flight: o.in_flight,
+                removed: o.removed,
+            }
+        }
         Err(e) => Outcome::Failed {
             reason: e.to_string(),
         },
     };
     let outcome = match &test.backend {
-        Backend::Builtin => simulated(builtin::run_watched(spec, &job.req, meshes, threads, clock)),
+        Backend::Builtin => simulated(match keep {
+            None => builtin::run_watched(spec, &job.req, meshes, threads, clock),
+            Some(k) => {
+                let save = |bytes: &[u8]| k.store.keep_partial(&job.hash, bytes);
+                let ckpt = builtin::Checkpoints {
+                    resume: k.store.partial(&job.hash),
+                    every: k.every,
+                    save: &save,
+                    note: k.note,
+                };
+                builtin::run_resumable(spec, &job.req, meshes, threads, clock, &ckpt)
+            }
+        }),
         Backend::Liggghts(cfg) => simulated(super::liggghts::run(spec, &job.req, meshes, cfg)),
         Backend::Recorded { tables, column } => match tables.get(&job.stage) {
             None => Outcome::Failed {
@@ -453,7 +503,8 @@ pub fn execute(
         hash: job.hash.clone(),
         request: (&job.req).into(),
         outcome,
-        wall_s: start.elapsed().as_secs_f64(),
+        wall_s: earlier_wall_s + start.elapsed().as_secs_f64(),
         engine: ENGINE_VERSION.into(),
+        resumed,
     }
 }

@@ -14,7 +14,7 @@
 //! asked for a failed task's reason only when `scontrol` no longer knows the task.
 
 use super::builtin::Meshes;
-use super::execute::{execute, Batch, Executor, Job};
+use super::execute::{execute, Batch, Executor, Job, Keep, CHECKPOINT_EVERY};
 use super::store::{write_atomic, Outcome, RunRecord, RunRequestRecord, Store, ENGINE_VERSION};
 use crate::check::Spec;
 use crate::dem::Clock;
@@ -429,6 +429,7 @@ fn failure(slurm: &Slurm, p: &Pending) -> RunRecord {
         },
         wall_s: 0.0,
         engine: ENGINE_VERSION.into(),
+        resumed: Vec::new(),
     }
 }
 
@@ -523,7 +524,15 @@ pub fn work(
             entry.hash, job.hash
         ));
     }
-    let rec = execute(spec, &job, meshes, threads, &Clock::default());
+    // A task the scheduler stops (its time limit, a preemption) and that is submitted
+    // again continues from its last checkpoint.
+    let note = |m: String| eprintln!("run {}: {m}", &job.hash[..12]);
+    let keep = Keep {
+        store,
+        every: CHECKPOINT_EVERY,
+        note: &note,
+    };
+    let rec = execute(spec, &job, meshes, threads, &Clock::default(), Some(keep));
     store.put(&rec)?;
     Ok(rec)
 }

@@ -23,8 +23,13 @@ pub struct RunRecord {
     pub hash: String,
     pub request: RunRequestRecord,
     pub outcome: Outcome,
+    /// Wall time of the run, s (over all its sittings when it was continued).
     pub wall_s: f64,
     pub engine: String,
+    /// The simulated times (s) at which the run was continued from a checkpoint, in order
+    /// (absent for a run made in one go).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub resumed: Vec<f64>,
 }
 
 impl RunRecord {
@@ -168,10 +173,22 @@ pub trait Store: Sync {
     fn lookup(&self, hash: &str) -> Lookup {
         self.get(hash).map_or(Lookup::Missing, Lookup::Found)
     }
+    /// Keep a record; when it is a success, a checkpoint of the same run
+    /// ([`Store::keep_partial`]) is dropped.
     fn put(&self, record: &RunRecord) -> Result<(), String>;
     /// Drop a record (one about to be computed again, so that its stale version cannot be
     /// mistaken for the new one).
     fn forget(&self, hash: &str) -> Result<(), String>;
+    /// The last checkpoint kept of a run in progress, when it is whole (a store that
+    /// keeps none has none).
+    fn partial(&self, _hash: &str) -> Option<Vec<u8>> {
+        None
+    }
+    /// Keep a checkpoint of a run in progress in place of its last, whole or not at all
+    /// (a store that keeps none does nothing).
+    fn keep_partial(&self, _hash: &str, _bytes: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// Records in a folder (default `.calib/` beside the spec).
@@ -187,6 +204,12 @@ pub fn checksum(record: &RunRecord) -> String {
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect()
+}
+
+impl DirStore {
+    fn partial_path(&self, hash: &str) -> PathBuf {
+        self.root.join("partial").join(format!("{hash}.ckpt"))
+    }
 }
 
 impl Store for DirStore {
@@ -242,7 +265,31 @@ impl Store for DirStore {
         let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
         let path = dir.join(format!("{}.json", record.hash));
         write_atomic(&path, text.as_bytes())
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        // A successful record supersedes the run's checkpoint. A failed one does not: the
+        // failure may have been the environment's (a cluster task at its time limit), and
+        // the run computed again continues from the checkpoint.
+        if record.failure().is_none() {
+            let _ = std::fs::remove_file(self.partial_path(&record.hash));
+        }
+        Ok(())
+    }
+    /// `<store>/partial/<hash>.ckpt`: the SHA-256 of the checkpoint's bytes (32 bytes),
+    /// then the bytes; one whose digest does not match is not used.
+    fn partial(&self, hash: &str) -> Option<Vec<u8>> {
+        let bytes = std::fs::read(self.partial_path(hash)).ok()?;
+        let (sum, body) = bytes.split_at_checked(32)?;
+        (Sha256::digest(body).as_slice() == sum).then(|| body.to_vec())
+    }
+    fn keep_partial(&self, hash: &str, bytes: &[u8]) -> Result<(), String> {
+        let path = self.partial_path(hash);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        }
+        let mut whole = Sha256::digest(bytes).to_vec();
+        whole.extend_from_slice(bytes);
+        write_atomic(&path, &whole).map_err(|e| format!("cannot write {}: {e}", path.display()))
     }
     fn forget(&self, hash: &str) -> Result<(), String> {
         let path = self.root.join("runs").join(format!("{hash}.json"));
@@ -454,6 +501,7 @@ mod tests {
             },
             wall_s: 1.0,
             engine: ENGINE_VERSION.into(),
+            resumed: Vec::new(),
         };
         store.put(&rec).expect("put");
         let back = store.get("h").expect("get");
@@ -486,6 +534,62 @@ mod tests {
         store.put(&rec).expect("put");
         store.forget("h").expect("forget");
         assert!(store.get("h").is_none());
+        let _ = std::fs::remove_dir_all(root);
+    }
+
+    /// A checkpoint comes back whole or not at all; a failed record keeps it (the run
+    /// computed again continues from it), a successful one drops it.
+    #[test]
+    fn dir_store_keeps_checkpoints_until_the_run_succeeds() {
+        let root = std::env::temp_dir().join(format!("calib-store-ckpt-{}", std::process::id()));
+        let store = DirStore { root: root.clone() };
+        assert_eq!(store.partial("h"), None);
+        store.keep_partial("h", b"state one").expect("keep");
+        store.keep_partial("h", b"state two").expect("keep");
+        assert_eq!(store.partial("h").as_deref(), Some(&b"state two"[..]));
+        let path = root.join("partial/h.ckpt");
+        let mut bytes = std::fs::read(&path).expect("read");
+        *bytes.last_mut().expect("byte") ^= 1;
+        std::fs::write(&path, &bytes).expect("damage");
+        assert_eq!(store.partial("h"), None, "a damaged checkpoint is not used");
+        std::fs::write(&path, &bytes[..10]).expect("cut");
+        assert_eq!(store.partial("h"), None, "nor one cut short");
+        store.keep_partial("h", b"state three").expect("keep");
+        let mut rec = RunRecord {
+            hash: "h".into(),
+            request: RunRequestRecord {
+                test: "t".into(),
+                conditions: vec![],
+                point: vec![],
+                seed: 1,
+                fidelity: "full".into(),
+            },
+            outcome: Outcome::Failed {
+                reason: "SLURM task 1_0 left no result: TIMEOUT".into(),
+            },
+            wall_s: 1.0,
+            engine: ENGINE_VERSION.into(),
+            resumed: vec![0.5],
+        };
+        store.put(&rec).expect("put");
+        assert!(
+            store.partial("h").is_some(),
+            "a failure keeps the checkpoint"
+        );
+        rec.outcome = Outcome::Ok {
+            responses: vec![("y".into(), 1.0)],
+            particles: 1,
+            steps: 1,
+            simulated_s: 1.0,
+            uncertainties: vec![],
+            failed: vec![],
+            ended: None,
+            in_flight: 0,
+            removed: 0,
+        };
+        store.put(&rec).expect("put");
+        assert_eq!(store.partial("h"), None, "a success drops it");
+        assert_eq!(store.get("h"), Some(rec), "`resumed` round-trips");
         let _ = std::fs::remove_dir_all(root);
     }
 }

@@ -169,6 +169,8 @@ pub fn run(
         in_flight: measured.in_flight,
         removed: (inserted - kept) as usize,
         final_snapshot: last,
+        resumed: Vec::new(),
+        earlier_wall_s: 0.0,
     })
 }
 
