@@ -159,3 +159,34 @@ fn a_checkpoint_of_another_scene_or_cut_short_is_refused() {
     // The bytes are the state: taking them twice gives the same bytes.
     assert!(sim.checkpoint() == bytes);
 }
+
+/// The reference study's quick scene (`specs/sugarcane_stl.calib`, parameters at
+/// mid-range, 31 306 spheres once fed): 0.42 s of the feed, a checkpoint, then 1 500 more
+/// steps in the run itself and in one continued from the checkpoint on two threads. Slow
+/// (about two minutes on one core): `cargo test --release --test dem_checkpoint --
+/// --ignored`.
+#[test]
+#[ignore]
+fn the_study_scene_continues_bit_for_bit() {
+    let text = std::fs::read_to_string("specs/sugarcane_stl.calib").expect("spec");
+    let (spec, d) = calib::check::check(&text, &calib::check::NoFiles);
+    let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
+    let req = calib::run::request(&spec, "funnel", &[], &[], 2023, "quick").expect("request");
+    let scene = calib::run::builtin::scene(&spec, &req, &Default::default()).expect("scene");
+    let mut sim = Simulation::new(&scene, &opts(1)).unwrap();
+    let feed = (0.42 / sim.time_step()).round() as u64;
+    let t0 = std::time::Instant::now();
+    sim.run_steps(feed).unwrap();
+    let bytes = sim.checkpoint();
+    eprintln!(
+        "study scene: {} bodies after {feed} steps ({:.0} s), pairs {:?}, checkpoint {} bytes",
+        sim.body_count(),
+        t0.elapsed().as_secs_f64(),
+        sim.pair_counts(),
+        bytes.len()
+    );
+    let mut rest = Simulation::from_checkpoint(&scene, &opts(2), &bytes).unwrap();
+    sim.run_steps(1500).unwrap();
+    rest.run_steps(1500).unwrap();
+    assert!(bits(&rest) == bits(&sim), "the continued study run differs");
+}

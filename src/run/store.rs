@@ -277,6 +277,20 @@ impl Store for DirStore {
     /// `<store>/partial/<hash>.ckpt`: the SHA-256 of the checkpoint's bytes (32 bytes),
     /// then the bytes; one whose digest does not match is not used.
     fn partial(&self, hash: &str) -> Option<Vec<u8>> {
+        // What a write killed half-way left (a temporary of another process): the run
+        // is about to be computed here, so nobody else is writing it.
+        let stale = format!(".{hash}.ckpt.");
+        let mine = format!(".{}.tmp", std::process::id());
+        for e in std::fs::read_dir(self.root.join("partial"))
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().to_string();
+            if name.starts_with(&stale) && name.ends_with(".tmp") && !name.ends_with(&mine) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
         let bytes = std::fs::read(self.partial_path(hash)).ok()?;
         let (sum, body) = bytes.split_at_checked(32)?;
         (Sha256::digest(body).as_slice() == sum).then(|| body.to_vec())
@@ -545,6 +559,10 @@ mod tests {
         let store = DirStore { root: root.clone() };
         assert_eq!(store.partial("h"), None);
         store.keep_partial("h", b"state one").expect("keep");
+        // A temporary left by a write killed half-way is cleared when the run is taken up.
+        let left = root.join("partial/.h.ckpt.4242424.tmp");
+        std::fs::write(&left, b"half").expect("leftover");
+        assert!(store.partial("h").is_some() && !left.exists());
         store.keep_partial("h", b"state two").expect("keep");
         assert_eq!(store.partial("h").as_deref(), Some(&b"state two"[..]));
         let path = root.join("partial/h.ckpt");
