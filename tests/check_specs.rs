@@ -441,3 +441,43 @@ fn syntax_error_hints_fit_the_mistake() {
     let h = syntax_help("in 0.4 .. 0.8\n", "in 0.4 0.8\n").unwrap_or_default();
     assert!(h.contains("`..` in a range"), "range without dots: {h:?}");
 }
+
+/// `calib plan`'s bound on the study's steps: its `stable` step is the engine's step at the
+/// stickiest, most damped corner of the ranges (x8 0.8 J/m², x10 0.15; the dust parcels'
+/// surface energy ×2.5 for coarse-graining), not the 20 % share that gentle points run at;
+/// and no point of the ranges takes a smaller step (the mid-range point and a few others).
+#[test]
+fn the_plan_bounds_the_study_steps_by_its_stickiest_corner() {
+    let (spec, d) = run(&sugarcane());
+    let spec = spec.unwrap_or_else(|| panic!("{d:?}"));
+    let plan = calib::plan::test_cost(&spec, "funnel", "quick").expect("a cost");
+    let step = |set: &[(&str, f64)]| {
+        let set: Vec<(String, f64)> = set.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+        let req = calib::run::request(&spec, "funnel", &set, &[], 1, "quick").expect("request");
+        let scene = calib::run::builtin::scene(&spec, &req, &Default::default()).expect("scene");
+        calib::dem::Simulation::new(&scene, &Default::default())
+            .expect("sim")
+            .time_step()
+    };
+    let corner = step(&[("x8", 0.8), ("x10", 0.15)]);
+    assert!(
+        (plan.timestep_s / corner - 1.0).abs() < 1e-9,
+        "plan {} s, engine {corner} s",
+        plan.timestep_s
+    );
+    for set in [
+        &[][..],
+        &[("x8", 0.8), ("x10", 0.75)][..],
+        &[("x8", 0.1), ("x10", 0.15)][..],
+        &[("x8", 0.6), ("x10", 0.2), ("x7", 1.16)][..],
+    ] {
+        assert!(
+            step(set) >= plan.timestep_s,
+            "{set:?}: a step below the plan's bound"
+        );
+    }
+    assert!(
+        step(&[("x8", 0.1), ("x10", 0.75)]) > 3.0 * corner,
+        "gentle points run faster"
+    );
+}

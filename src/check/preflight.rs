@@ -409,19 +409,7 @@ impl Checker<'_> {
                     ) else {
                         continue;
                     };
-                    let law = PairLaw::new(
-                        &m1,
-                        &m2,
-                        &dem::Interaction {
-                            a: 0,
-                            b: 0,
-                            restitution: e,
-                            static_friction: 0.0,
-                            rolling_friction: 0.0,
-                            surface_energy: gamma,
-                        },
-                        true,
-                    );
+                    let law = PairLaw::cohesive(&m1, &m2, e, gamma);
                     let x = jkr_slip_damping(&law, (ra, ma), (rb, mb), dt);
                     if x > JKR_SLIP_DAMPING_LIMIT && worst.as_ref().is_none_or(|w| x > w.x) {
                         let named = |v: &Val, val: f64, unit: &str| match v {

@@ -62,6 +62,20 @@ impl Fidelity {
             .copied()
             .unwrap_or(self.coarse_grain)
     }
+
+    /// The coarse-graining factor of a material's contacts: that of its coarsest particle
+    /// type (1 when none is coarse-grained). Cohesion scales with it (γ × k).
+    pub fn coarse_grain_of_material(
+        &self,
+        particles: &IndexMap<String, ParticleType>,
+        material: &str,
+    ) -> f64 {
+        particles
+            .iter()
+            .filter(|(_, p)| p.material == material)
+            .map(|(n, _)| self.coarse_grain_for(n))
+            .fold(1.0, f64::max)
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

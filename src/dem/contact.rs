@@ -42,6 +42,25 @@ pub struct PairLaw {
 }
 
 impl PairLaw {
+    /// The JKR law of two materials at a restitution and a surface energy, frictionless:
+    /// all that [`jkr_slip_damping`] reads (the estimates of W0511 and `calib plan`).
+    pub fn cohesive(
+        m1: &Material,
+        m2: &Material,
+        restitution: f64,
+        surface_energy: f64,
+    ) -> PairLaw {
+        let it = Interaction {
+            a: 0,
+            b: 0,
+            restitution,
+            static_friction: 0.0,
+            rolling_friction: 0.0,
+            surface_energy,
+        };
+        PairLaw::new(m1, m2, &it, true)
+    }
+
     pub fn new(m1: &Material, m2: &Material, it: &Interaction, jkr: bool) -> PairLaw {
         let e1 = m1.young();
         let e2 = m2.young();

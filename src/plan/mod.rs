@@ -492,7 +492,119 @@ pub fn summary(spec: &Spec, fidelity: &str) -> PlanSummary {
     }
 }
 
-/// Particles, spheres and steps of one run of `test` at the default parameter point.
+/// The smallest step a `stable` run of `t` takes anywhere in the ranges: `dt` (its share
+/// of the Rayleigh step) lowered, as the engine lowers it, to bring the worst JKR pair's
+/// tangential dashpot (`contact::jkr_slip_damping`, each material's smallest fed sphere and
+/// lightest particle) to its limit — at the ends of the interactions' restitution and
+/// surface energy and of the other parameters, the ends W0511 looks at.
+fn stable_step_at_least(
+    spec: &Spec,
+    t: &crate::check::Test,
+    fid: &crate::check::Fidelity,
+    dt: f64,
+) -> f64 {
+    use crate::check::{Shape, Val};
+    use crate::dem::contact::{jkr_slip_damping, PairLaw, JKR_SLIP_DAMPING_LIMIT};
+    use crate::dem::scene as dem;
+    if !(spec.contact.jkr && dt.is_finite() && dt > 0.0) {
+        return dt;
+    }
+    let mut least = dt;
+    for ends in 0..8u8 {
+        let (e_high, g_high, rest_high) = (ends & 1 != 0, ends & 2 != 0, ends & 4 != 0);
+        let at = |v: &Val, high: bool| {
+            v.eval(
+                &|p| {
+                    spec.parameters
+                        .get(p)
+                        .map(|p| p.fixed.unwrap_or(if high { p.high } else { p.low }))
+                },
+                &|c| t.conditions.get(c).map(|c| c.values[0]),
+            )
+        };
+        let rest = |v: &Val| at(v, rest_high);
+        // Per material: the smallest fed sphere and the lightest fed particle.
+        let mut fed: indexmap::IndexMap<&str, (f64, f64)> = indexmap::IndexMap::new();
+        for feed in t.factories.values().flat_map(|f| &f.feeds) {
+            let Some(p) = spec.particles.get(&feed.particle) else {
+                continue;
+            };
+            let Some(m) = spec.materials.get(&p.material) else {
+                continue;
+            };
+            let (Some(scale), Some(density)) = (rest(&feed.scale), rest(&m.density)) else {
+                continue;
+            };
+            let k = scale * fid.coarse_grain_for(&feed.particle);
+            let small = p.sizes.iter().map(|c| c.scale).fold(1.0f64, f64::min);
+            let (volume, r) = match &p.shape {
+                Shape::Sphere { radius } => {
+                    (4.0 / 3.0 * std::f64::consts::PI * radius.powi(3), *radius)
+                }
+                Shape::Cylinder {
+                    length, diameter, ..
+                } => {
+                    let r = diameter / 2.0;
+                    let v = std::f64::consts::PI * r * r * (length - diameter).max(0.0)
+                        + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+                    (v, r)
+                }
+                Shape::Clump { spheres } => (
+                    spheres
+                        .iter()
+                        .map(|(_, r)| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+                        .sum(),
+                    spheres
+                        .iter()
+                        .map(|(_, r)| *r)
+                        .fold(f64::INFINITY, f64::min),
+                ),
+            };
+            let (r, mass) = (r * k * small, volume * (k * small).powi(3) * density);
+            let e = fed.entry(p.material.as_str()).or_insert((r, mass));
+            *e = (e.0.min(r), e.1.min(mass));
+        }
+        let material = |name: &str| {
+            let m = spec.materials.get(name)?;
+            let poisson = rest(&m.poisson)?;
+            let shear_modulus = match &m.youngs_modulus {
+                Some(e) => rest(e)? / (2.0 * (1.0 + poisson)),
+                None => rest(&m.shear_modulus)?,
+            };
+            Some(dem::Material {
+                name: name.into(),
+                density: rest(&m.density)?,
+                poisson,
+                shear_modulus,
+            })
+        };
+        for it in &spec.interactions {
+            let (Some(&a), Some(&b)) = (fed.get(it.a.as_str()), fed.get(it.b.as_str())) else {
+                continue;
+            };
+            // Coarse-graining keeps the cohesive stress: γ × k, as the lowering does.
+            let k = fid
+                .coarse_grain_of_material(&spec.particles, &it.a)
+                .max(fid.coarse_grain_of_material(&spec.particles, &it.b));
+            let (Some(e), Some(gamma), Some(ma), Some(mb)) = (
+                at(&it.restitution, e_high),
+                at(&it.surface_energy, g_high).map(|g| g * k),
+                material(&it.a),
+                material(&it.b),
+            ) else {
+                continue;
+            };
+            let x = jkr_slip_damping(&PairLaw::cohesive(&ma, &mb, e, gamma), a, b, dt);
+            if x > JKR_SLIP_DAMPING_LIMIT {
+                least = least.min(dt * JKR_SLIP_DAMPING_LIMIT / x);
+            }
+        }
+    }
+    least
+}
+
+/// Particles, spheres and steps of one run of `test` at the default parameter point (a
+/// `stable` step: at its lowest over the ranges, so the steps are an upper bound).
 pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
     use crate::check::{Shape, Timestep, Val};
     let t = spec.tests.get(test)?;
@@ -571,8 +683,9 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
         }
     }
     let dt = match t.run.timestep {
-        // A stable step is at most its fraction (lower only at sticky points).
-        Timestep::Rayleigh(f) | Timestep::Stable(f) => f * min_tr,
+        Timestep::Rayleigh(f) => f * min_tr,
+        // Lowered where the ranges reach sticky, heavily damped JKR pairs.
+        Timestep::Stable(f) => stable_step_at_least(spec, t, fid, f * min_tr),
         Timestep::Absolute(s) => s,
     };
     let steps = if dt.is_finite() && dt > 0.0 {

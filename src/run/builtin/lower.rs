@@ -79,13 +79,7 @@ fn lower(spec: &Spec, req: &RunRequest, meshes: Option<&Meshes>) -> Result<Scene
             .get_index_of(name)
             .ok_or_else(|| RunError::Lower(format!("unknown material `{name}`")))
     };
-    let grain = |material: &str| {
-        spec.particles
-            .iter()
-            .filter(|(_, p)| p.material == material)
-            .map(|(n, _)| fid.coarse_grain_for(n))
-            .fold(1.0, f64::max)
-    };
+    let grain = |material: &str| fid.coarse_grain_of_material(&spec.particles, material);
     let interactions = spec
         .interactions
         .iter()
