@@ -480,4 +480,18 @@ fn the_plan_bounds_the_study_steps_by_its_stickiest_corner() {
         step(&[("x8", 0.1), ("x10", 0.75)]) > 3.0 * corner,
         "gentle points run faster"
     );
+    // W0511 at the study fidelity `quick` and a plain 20 % step names the share the engine
+    // lowers that corner to (4.83 %, shown floored), the coarse-grained cohesion included.
+    let src = sugarcane()
+        .replace("  fidelity full", "  fidelity quick")
+        .replace("timestep stable(max 20 %)", "timestep 20 %");
+    let (_, diags) = run(&src);
+    let w = diags
+        .iter()
+        .find(|d| d.code == Code::JkrDashpot)
+        .expect("W0511 at quick fidelity");
+    let pct = 100.0 * 0.2 * corner / step(&[("x8", 0.1), ("x10", 0.75)]);
+    assert!((4.0..5.0).contains(&pct), "{pct}");
+    let help = format!("{:?}", w.help);
+    assert!(help.contains("to 4 %"), "{help}");
 }

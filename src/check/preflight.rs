@@ -401,6 +401,11 @@ impl Checker<'_> {
                             shear_modulus: shear_modulus(m, &at)?,
                         })
                     };
+                    // Coarse-graining keeps the cohesive stress: γ × k, as the lowering does.
+                    let k = ctx.fidelity.map_or(1.0, |f| {
+                        f.coarse_grain_of_material(ctx.particles, &it.a)
+                            .max(f.coarse_grain_of_material(ctx.particles, &it.b))
+                    });
                     let (Some(e), Some(gamma), Some(m1), Some(m2)) = (
                         end(&it.restitution, e_high),
                         end(&it.surface_energy, g_high),
@@ -409,7 +414,7 @@ impl Checker<'_> {
                     ) else {
                         continue;
                     };
-                    let law = PairLaw::cohesive(&m1, &m2, e, gamma);
+                    let law = PairLaw::cohesive(&m1, &m2, e, gamma * k);
                     let x = jkr_slip_damping(&law, (ra, ma), (rb, mb), dt);
                     if x > JKR_SLIP_DAMPING_LIMIT && worst.as_ref().is_none_or(|w| x > w.x) {
                         let named = |v: &Val, val: f64, unit: &str| match v {
