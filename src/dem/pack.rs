@@ -193,7 +193,7 @@ impl<T: Pack> Pack for &T {
         (*self).put(w)
     }
     fn get(_: &mut Reader) -> Result<Self, Bad> {
-        unreachable!("references are written, never read")
+        Err(Bad("a borrowed value cannot be read back".into()))
     }
 }
 
