@@ -230,6 +230,19 @@ fn a_killed_campaign_continues_its_run_in_flight() {
     first.kill().expect("kill");
     first.wait().expect("wait");
     let kept_before = std::fs::read_dir(dir.join("cut/runs")).map_or(0, |d| d.count());
+    // `calib plan` shows the run in progress and how far its checkpoint got.
+    let plan = std::process::Command::new(env!("CARGO_BIN_EXE_calib"))
+        .arg("plan")
+        .arg(&spec)
+        .arg("--store")
+        .arg(dir.join("cut"))
+        .output()
+        .expect("calib plan");
+    let shown = String::from_utf8_lossy(&plan.stdout);
+    assert!(
+        shown.contains("1 run(s) in progress") && shown.contains("checkpointed at"),
+        "{shown}"
+    );
     let again = calib("cut", "0.0001").output().expect("calib run");
     let err = String::from_utf8_lossy(&again.stderr);
     assert!(again.status.success(), "{err}");

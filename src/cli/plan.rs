@@ -322,7 +322,41 @@ pub fn run(args: &Args) -> ExitCode {
                 }
                 _ => println!("  at most {points} design points (recorded or external backends: no simulation cost)"),
             }
+            in_the_store(&store);
         }
     }
     ExitCode::SUCCESS
+}
+
+/// What the store holds already: its records, and its runs in progress (checkpoints) with
+/// how far each has got.
+fn in_the_store(root: &std::path::Path) {
+    use crate::run::store::{DirStore, Store};
+    let store = DirStore {
+        root: root.to_path_buf(),
+    };
+    let (records, partial) = store.contents();
+    if records == 0 && partial.is_empty() {
+        return;
+    }
+    println!(
+        "  store {}: {records} run record(s) (of this campaign or others); {} run(s) in progress",
+        root.display(),
+        partial.len()
+    );
+    for hash in partial {
+        let short = &hash[..hash.len().min(12)];
+        match store
+            .partial(&hash)
+            .and_then(|b| crate::run::builtin::checkpoint_progress(&b))
+        {
+            Some((t, wall, earlier)) => println!(
+                "    run {short}: checkpointed at {t:.3} s simulated, {wall:.0} s of wall time \
+                 ({earlier} earlier continuation(s)); `calib run` continues it"
+            ),
+            None => println!(
+                "    run {short}: a checkpoint that cannot be used (damaged or of another calib)"
+            ),
+        }
+    }
 }

@@ -72,6 +72,14 @@ fn checkpoint(wall_s: f64, resumed: &[f64], end: &dem::end::End, sim: &dem::Simu
     w
 }
 
+/// Where a checkpointed run stands: (simulated time, wall time so far in s, earlier
+/// continuations); None when the bytes are not a run's checkpoint.
+pub fn checkpoint_progress(bytes: &[u8]) -> Option<(f64, f64, usize)> {
+    let (wall, resumed, _, _) = unpack_checkpoint(bytes).ok()?;
+    let (&t, earlier) = resumed.split_last()?;
+    Some((t, wall, earlier.len()))
+}
+
 /// [`checkpoint`]'s parts: the wall time so far, the continuations with this one, the end
 /// criteria's bytes, the engine's bytes.
 type Unpacked<'a> = (f64, Vec<f64>, Vec<u8>, &'a [u8]);

@@ -210,6 +210,25 @@ impl DirStore {
     fn partial_path(&self, hash: &str) -> PathBuf {
         self.root.join("partial").join(format!("{hash}.ckpt"))
     }
+    /// How many records the store holds, and the hashes of the runs it holds a
+    /// checkpoint of (runs in progress), in name order.
+    pub fn contents(&self) -> (usize, Vec<String>) {
+        let names = |dir: &str, ext: &str| -> Vec<String> {
+            let mut v: Vec<String> = std::fs::read_dir(self.root.join(dir))
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().to_string();
+                    let hash = name.strip_suffix(ext)?;
+                    (!hash.starts_with('.')).then(|| hash.to_string())
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        (names("runs", ".json").len(), names("partial", ".ckpt"))
+    }
 }
 
 impl Store for DirStore {
