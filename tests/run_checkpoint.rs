@@ -271,3 +271,37 @@ fn a_killed_campaign_continues_its_run_in_flight() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--checkpoint-every` takes minutes, 0 or more: anything else is refused before a run.
+#[test]
+fn a_bad_checkpoint_interval_is_refused() {
+    let dir = tmpdir("bad-interval");
+    let spec = dir.join("s.calib");
+    std::fs::write(
+        &spec,
+        spec_text("0.1 s", "")
+            + "parameter mu \"friction\" in 0.3 .. 0.7\nmeasure pour.height = 5 mm\n\
+               design {\n  screen plackett_burman(runs 8)\n}\n",
+    )
+    .expect("spec");
+    for bad in ["-1", "nan", "inf"] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_calib"))
+            .arg("run")
+            .arg(&spec)
+            .arg(format!("--checkpoint-every={bad}"))
+            .arg("--store")
+            .arg(dir.join("store"))
+            .arg("--out")
+            .arg(dir.join("out"))
+            .output()
+            .expect("calib run");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        assert!(
+            err.contains("--checkpoint-every takes minutes"),
+            "{bad}: {err}"
+        );
+        assert!(!dir.join("store/runs").exists(), "nothing was run");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
