@@ -492,6 +492,43 @@ pub fn summary(spec: &Spec, fidelity: &str) -> PlanSummary {
     }
 }
 
+/// A particle shape's volume (m³; a cylinder as a capsule), its sphere count and its
+/// smallest sphere radius (m).
+fn shape_size(shape: &crate::check::Shape) -> (f64, usize, f64) {
+    use crate::check::Shape;
+    match shape {
+        Shape::Sphere { radius } => (
+            4.0 / 3.0 * std::f64::consts::PI * radius.powi(3),
+            1,
+            *radius,
+        ),
+        Shape::Cylinder {
+            length,
+            diameter,
+            spheres,
+        } => {
+            let r = diameter / 2.0;
+            (
+                std::f64::consts::PI * r * r * (length - diameter).max(0.0)
+                    + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3),
+                *spheres as usize,
+                r,
+            )
+        }
+        Shape::Clump { spheres } => (
+            spheres
+                .iter()
+                .map(|(_, r)| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+                .sum(),
+            spheres.len(),
+            spheres
+                .iter()
+                .map(|(_, r)| *r)
+                .fold(f64::INFINITY, f64::min),
+        ),
+    }
+}
+
 /// The smallest step a `stable` run of `t` takes anywhere in the ranges: `dt` (its share
 /// of the Rayleigh step) lowered, as the engine lowers it, to bring the worst JKR pair's
 /// tangential dashpot (`contact::jkr_slip_damping`, each material's smallest fed sphere and
@@ -503,7 +540,7 @@ fn stable_step_at_least(
     fid: &crate::check::Fidelity,
     dt: f64,
 ) -> f64 {
-    use crate::check::{Shape, Val};
+    use crate::check::Val;
     use crate::dem::contact::{jkr_slip_damping, PairLaw, JKR_SLIP_DAMPING_LIMIT};
     use crate::dem::scene as dem;
     if !(spec.contact.jkr && dt.is_finite() && dt > 0.0) {
@@ -537,29 +574,7 @@ fn stable_step_at_least(
             };
             let k = scale * fid.coarse_grain_for(&feed.particle);
             let small = p.sizes.iter().map(|c| c.scale).fold(1.0f64, f64::min);
-            let (volume, r) = match &p.shape {
-                Shape::Sphere { radius } => {
-                    (4.0 / 3.0 * std::f64::consts::PI * radius.powi(3), *radius)
-                }
-                Shape::Cylinder {
-                    length, diameter, ..
-                } => {
-                    let r = diameter / 2.0;
-                    let v = std::f64::consts::PI * r * r * (length - diameter).max(0.0)
-                        + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
-                    (v, r)
-                }
-                Shape::Clump { spheres } => (
-                    spheres
-                        .iter()
-                        .map(|(_, r)| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
-                        .sum(),
-                    spheres
-                        .iter()
-                        .map(|(_, r)| *r)
-                        .fold(f64::INFINITY, f64::min),
-                ),
-            };
+            let (volume, _, r) = shape_size(&p.shape);
             let (r, mass) = (r * k * small, volume * (k * small).powi(3) * density);
             let e = fed.entry(p.material.as_str()).or_insert((r, mass));
             *e = (e.0.min(r), e.1.min(mass));
@@ -606,7 +621,7 @@ fn stable_step_at_least(
 /// Particles, spheres and steps of one run of `test` at the default parameter point (a
 /// `stable` step: at its lowest over the ranges, so the steps are an upper bound).
 pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
-    use crate::check::{Shape, Timestep, Val};
+    use crate::check::{Timestep, Val};
     let t = spec.tests.get(test)?;
     let fid = spec.fidelities.get(fidelity)?;
     let point = default_point(spec);
@@ -623,37 +638,7 @@ pub fn test_cost(spec: &Spec, test: &str, fidelity: &str) -> Option<TestCost> {
             let p = spec.particles.get(&feed.particle)?;
             let m = spec.materials.get(&p.material)?;
             let k = val(&feed.scale) * fid.coarse_grain_for(&feed.particle);
-            let (volume, n, rmin) = match &p.shape {
-                Shape::Sphere { radius } => (
-                    4.0 / 3.0 * std::f64::consts::PI * radius.powi(3),
-                    1,
-                    *radius,
-                ),
-                Shape::Cylinder {
-                    length,
-                    diameter,
-                    spheres,
-                } => {
-                    let r = diameter / 2.0;
-                    (
-                        std::f64::consts::PI * r * r * (length - diameter).max(0.0)
-                            + 4.0 / 3.0 * std::f64::consts::PI * r.powi(3),
-                        *spheres as usize,
-                        r,
-                    )
-                }
-                Shape::Clump { spheres } => (
-                    spheres
-                        .iter()
-                        .map(|(_, r)| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
-                        .sum(),
-                    spheres.len(),
-                    spheres
-                        .iter()
-                        .map(|(_, r)| *r)
-                        .fold(f64::INFINITY, f64::min),
-                ),
-            };
+            let (volume, n, rmin) = shape_size(&p.shape);
             let density = val(&m.density);
             // A size distribution: the mean particle volume over its classes (by number).
             let mean_cube: f64 = if p.sizes.is_empty() {
